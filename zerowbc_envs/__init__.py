@@ -1,0 +1,21 @@
+"""ZeroWBC environments: interactive whole-body motion tracking for the Unitree G1 in MuJoCo."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+
+from zerowbc_envs.tasks.tracking.config import TrackingEnvConfig
+
+__version__ = "0.1.0"
+
+TRACKING_ENV_ID = "ZeroWBC/G1InteractiveTracking-v0"
+
+if TRACKING_ENV_ID not in gym.registry:
+    gym.register(
+        id=TRACKING_ENV_ID,
+        entry_point="zerowbc_envs.tasks.tracking.env:G1InteractiveTrackingEnv",
+        vector_entry_point="zerowbc_envs.tasks.tracking.vector_env:G1InteractiveTrackingVectorEnv",
+        max_episode_steps=TrackingEnvConfig().max_episode_steps,
+    )
+
+__all__ = ["TRACKING_ENV_ID", "TrackingEnvConfig"]

@@ -240,13 +240,14 @@ def _add_sites_and_sensors(spec: mujoco.MjSpec) -> None:
     for body in TRACKED_BODIES:
         spec.body(body).add_site(name=body_site_name(body), size=(0.01, 0, 0), group=5)
     site = mujoco.mjtObj.mjOBJ_SITE
-    for body in TRACKED_BODIES:
-        for kind, sensor_type in (
-            ("pos", mujoco.mjtSensor.mjSENS_FRAMEPOS),
-            ("quat", mujoco.mjtSensor.mjSENS_FRAMEQUAT),
-            ("linvel", mujoco.mjtSensor.mjSENS_FRAMELINVEL),
-            ("angvel", mujoco.mjtSensor.mjSENS_FRAMEANGVEL),
-        ):
+    # Grouped by kind so that each quantity is one contiguous block of sensordata.
+    for kind, sensor_type in (
+        ("pos", mujoco.mjtSensor.mjSENS_FRAMEPOS),
+        ("quat", mujoco.mjtSensor.mjSENS_FRAMEQUAT),
+        ("linvel", mujoco.mjtSensor.mjSENS_FRAMELINVEL),
+        ("angvel", mujoco.mjtSensor.mjSENS_FRAMEANGVEL),
+    ):
+        for body in TRACKED_BODIES:
             spec.add_sensor(name=f"{body}_{kind}", type=sensor_type, objtype=site, objname=body_site_name(body))
     for body in robot_body_names(spec):
         # Contact sensor: data "force" (bit 1), reduce "netforce" (3), one slot.

@@ -162,3 +162,27 @@ def angular_velocity_from_quats(q: np.ndarray, dt: float) -> np.ndarray:
     span[0] = span[-1] = dt
     delta = quat_mul(nxt, quat_conjugate(prv))  # world-frame rotation from prv to nxt
     return quat_to_axis_angle(delta) / span.reshape((-1,) + (1,) * (q.ndim - 1))
+
+
+def quat_continuous(q: np.ndarray) -> np.ndarray:
+    """Flip signs along axis 0 of a (T, ..., 4) sequence so that neighbours lie in one hemisphere.
+
+    q and -q are the same rotation; a sign jump between frames would break interpolation
+    and differencing of the raw components.
+    """
+    q = np.asarray(q, dtype=float)
+    if len(q) < 2:
+        return q.copy()
+    flip = np.sum(q[1:] * q[:-1], axis=-1) < 0
+    sign = np.cumprod(np.where(flip, -1.0, 1.0), axis=0)
+    sign = np.concatenate((np.ones_like(sign[:1]), sign), axis=0)
+    return q * sign[..., None]
+
+
+def quat_xyzw_to_wxyz(q: np.ndarray) -> np.ndarray:
+    """Scalar-last (SciPy, Isaac Gym, GMR, Unitree CSV) to scalar-first (MuJoCo)."""
+    return np.roll(np.asarray(q, dtype=float), 1, axis=-1)
+
+
+def quat_wxyz_to_xyzw(q: np.ndarray) -> np.ndarray:
+    return np.roll(np.asarray(q, dtype=float), -1, axis=-1)

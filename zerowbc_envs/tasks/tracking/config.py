@@ -1,0 +1,219 @@
+"""Configuration of the interactive tracking task: one nested dataclass, validated on construction.
+
+The reward table *is* the config (mjlab style): each term maps to a :class:`RewardTerm`
+(weight, kernel width), and ``None`` disables a term. Variants are built with
+:func:`dataclasses.replace`, e.g. the paper's ablations in :func:`ablation`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from types import MappingProxyType
+
+
+@dataclass(frozen=True)
+class RewardTerm:
+    """weight * term, where kernel terms are exp(-err^2 / sigma^2) and penalties ignore sigma."""
+
+    weight: float
+    sigma: float | None = None
+
+    def __post_init__(self) -> None:
+        if self.sigma is not None and self.sigma <= 0:
+            raise ValueError(f"reward sigma must be positive, got {self.sigma}")
+
+
+def _frozen(mapping: Mapping[str, RewardTerm | None]) -> Mapping[str, RewardTerm | None]:
+    return MappingProxyType(dict(mapping))
+
+
+# The paper's regularization table (shared by both reward sets).
+REGULARIZATION_TERMS: Mapping[str, RewardTerm | None] = _frozen({
+    "action_rate": RewardTerm(-0.1),
+    "joint_limit": RewardTerm(-10.0),
+    "undesired_contacts": RewardTerm(-0.1),
+})
+
+# The paper's task table: interaction terms in world coordinates plus weak joint-space terms.
+INTERACTIVE_TERMS: Mapping[str, RewardTerm | None] = _frozen({
+    "wrist_pos": RewardTerm(1.0, 0.3),
+    "wrist_vel": RewardTerm(1.0, 0.2),
+    "foot_pos": RewardTerm(1.0, 0.3),
+    "foot_vel": RewardTerm(1.0, 0.2),
+    "root_pos": RewardTerm(0.8, 0.2),
+    "root_ang_vel": RewardTerm(0.8, 0.4),
+    "joint_pos": RewardTerm(0.1, 0.3),
+    "joint_vel": RewardTerm(0.4, 3.14),
+    **REGULARIZATION_TERMS,
+})
+
+# The field's standard (BeyondMimic) tracking terms: the general-tracker baseline and w/o Interact.
+GENERAL_TERMS: Mapping[str, RewardTerm | None] = _frozen({
+    "anchor_pos": RewardTerm(0.5, 0.3),
+    "anchor_ori": RewardTerm(0.5, 0.4),
+    "body_pos": RewardTerm(1.0, 0.3),
+    "body_ori": RewardTerm(1.0, 0.4),
+    "body_lin_vel": RewardTerm(1.0, 1.0),
+    "body_ang_vel": RewardTerm(1.0, 3.14),
+    **REGULARIZATION_TERMS,
+})
+
+
+@dataclass(frozen=True)
+class RewardConfig:
+    terms: Mapping[str, RewardTerm | None] = field(default_factory=lambda: INTERACTIVE_TERMS)
+    # Isaac Lab / mjlab convention, for which the paper's weights were tuned: reward = sum(w * term) * dt.
+    scale_by_dt: bool = True
+    # Joint-limit penalty counts joints outside this fraction of their range (centred).
+    soft_limit_factor: float = 0.9
+    # Contact force above which a non-allowed body counts as an undesired contact [N].
+    contact_force_threshold: float = 1.0
+
+    def __post_init__(self) -> None:
+        from zerowbc_envs.tasks.tracking.rewards import KERNEL_TERMS, PENALTY_TERMS
+
+        unknown = sorted(set(self.terms) - set(KERNEL_TERMS))
+        if unknown:
+            raise ValueError(f"unknown reward terms {unknown}; known terms: {list(KERNEL_TERMS)}")
+        for name, term in self.terms.items():
+            if term is not None and name not in PENALTY_TERMS and term.sigma is None:
+                raise ValueError(f"reward term {name!r} is an exp kernel and needs a sigma")
+        if not 0 < self.soft_limit_factor <= 1:
+            raise ValueError(f"soft_limit_factor must be in (0, 1], got {self.soft_limit_factor}")
+        object.__setattr__(self, "terms", _frozen(self.terms))
+
+    def active(self) -> dict[str, RewardTerm]:
+        return {name: term for name, term in self.terms.items() if term is not None}
+
+
+@dataclass(frozen=True)
+class CommandConfig:
+    """Which future reference frames the command holds (offsets in control steps)."""
+
+    current: tuple[int, ...] = (0,)
+    short_horizon: tuple[int, ...] = (1, 2)
+    long_horizon: tuple[int, ...] = (5, 10, 15, 20, 25)
+    # Ablation switches: zeros keep the 880 layout (w/o Curr., w/o F.C., w/o Interact).
+    include_current: bool = True
+    include_long_horizon: bool = True
+    include_interaction: bool = True
+
+    def __post_init__(self) -> None:
+        offsets = self.current + self.short_horizon + self.long_horizon
+        if any(k < 0 for k in offsets):
+            raise ValueError(f"command offsets must be non-negative, got {offsets}")
+
+    @property
+    def offsets(self) -> tuple[int, ...]:
+        return self.current + self.short_horizon + self.long_horizon
+
+
+@dataclass(frozen=True)
+class TerminationConfig:
+    anchor_height: float = 0.25  # |z_pelvis - z_ref| [m]
+    anchor_orientation: float = 0.8  # |projected gravity z - reference| (dimensionless)
+    end_effector_height: float = 0.25  # any wrist or ankle |z - z_ref| [m]
+    enabled: bool = True
+
+
+@dataclass(frozen=True)
+class ResetNoiseConfig:
+    """Uniform half-ranges added to the reference state at reset (reference state initialization)."""
+
+    root_pos: tuple[float, float, float] = (0.05, 0.05, 0.01)
+    root_rpy: tuple[float, float, float] = (0.1, 0.1, 0.2)
+    root_lin_vel: tuple[float, float, float] = (0.5, 0.5, 0.2)
+    root_ang_vel: tuple[float, float, float] = (0.52, 0.52, 0.78)
+    joint_pos: float = 0.1
+    joint_limit_fraction: float = 0.9  # noisy joints are clipped to this fraction of their range
+    scale: float = 1.0  # multiplies every range; 0 starts exactly on the reference
+
+
+@dataclass(frozen=True)
+class ObservationNoiseConfig:
+    """Uniform noise on the actor's proprioception (the critic sees clean values)."""
+
+    enabled: bool = False
+    anchor_ori: float = 0.05
+    base_ang_vel: float = 0.2
+    joint_pos: float = 0.01
+    joint_vel: float = 0.5
+
+
+@dataclass(frozen=True)
+class DomainRandomizationConfig:
+    enabled: bool = False
+    friction: tuple[float, float] = (0.3, 1.6)
+    torso_added_mass: tuple[float, float] = (-1.0, 2.0)  # kg
+    torso_com_offset: tuple[float, float, float] = (0.025, 0.05, 0.05)  # half-ranges, m
+    kp_scale: tuple[float, float] = (0.9, 1.1)
+    kd_scale: tuple[float, float] = (0.9, 1.1)
+    push_interval_s: tuple[float, float] = (1.0, 3.0)
+    push_lin_vel: tuple[float, float, float] = (0.5, 0.5, 0.2)
+    push_ang_vel: tuple[float, float, float] = (0.52, 0.52, 0.78)
+    pushes: bool = True
+
+
+@dataclass(frozen=True)
+class TrackingEnvConfig:
+    """Everything that defines the task. Build variants with dataclasses.replace."""
+
+    motions: str = "builtin"  # "builtin", a motion file, or a folder of motion files
+    robot_mjcf: str | None = None  # an external official G1 MJCF instead of the built-in model
+    decimation: int = 4  # physics 200 Hz, policy 50 Hz
+    episode_length_s: float = 10.0
+    min_remaining_frames: int = 25  # start frames leave at least this many reference frames
+    action_clip: float | None = None  # None: per-joint bounds that cover the joint range
+    command: CommandConfig = field(default_factory=CommandConfig)
+    rewards: RewardConfig = field(default_factory=RewardConfig)
+    terminations: TerminationConfig = field(default_factory=TerminationConfig)
+    reset_noise: ResetNoiseConfig = field(default_factory=ResetNoiseConfig)
+    observation_noise: ObservationNoiseConfig = field(default_factory=ObservationNoiseConfig)
+    domain_randomization: DomainRandomizationConfig = field(default_factory=DomainRandomizationConfig)
+    render_camera: str = "tracking"  # "tracking" (follows the robot) or "chest_camera" (egocentric)
+    render_size: tuple[int, int] = (480, 640)  # height, width
+    num_threads: int | None = None  # physics threads of the vector env; None = one per core
+
+    def __post_init__(self) -> None:
+        if self.decimation < 1:
+            raise ValueError(f"decimation must be >= 1, got {self.decimation}")
+        if self.episode_length_s <= 0:
+            raise ValueError(f"episode_length_s must be positive, got {self.episode_length_s}")
+        if self.render_camera not in ("tracking", "chest_camera"):
+            raise ValueError(f"render_camera must be 'tracking' or 'chest_camera', got {self.render_camera!r}")
+
+    @property
+    def physics_dt(self) -> float:
+        return 0.005
+
+    @property
+    def control_dt(self) -> float:
+        return self.physics_dt * self.decimation
+
+    @property
+    def max_episode_steps(self) -> int:
+        return int(round(self.episode_length_s / self.control_dt))
+
+
+def ablation(name: str, base: TrackingEnvConfig | None = None) -> TrackingEnvConfig:
+    """The paper's variants: 'ours', 'wo_curr', 'wo_fc', 'wo_interact', 'general' (SONIC-style baseline).
+
+    'wo_as' (no adaptive scheduling) is a sampler choice of the trainer, not an env change.
+    """
+    base = base or TrackingEnvConfig()
+    command = base.command
+    if name in ("ours", "wo_as"):
+        return base
+    if name == "wo_curr":
+        return dataclasses.replace(base, command=dataclasses.replace(command, include_current=False))
+    if name == "wo_fc":
+        return dataclasses.replace(base, command=dataclasses.replace(command, include_long_horizon=False))
+    if name in ("wo_interact", "general"):
+        return dataclasses.replace(
+            base,
+            command=dataclasses.replace(command, include_interaction=False),
+            rewards=dataclasses.replace(base.rewards, terms=GENERAL_TERMS),
+        )
+    raise ValueError(f"unknown ablation {name!r}; choose ours, wo_curr, wo_as, wo_fc, wo_interact, general")

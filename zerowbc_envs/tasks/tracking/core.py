@@ -1,0 +1,359 @@
+"""The batched tracking task: B robots, one code path for the single and the vector environment.
+
+Order of a step: action -> PD targets -> (pushes) -> physics substeps -> terminations ->
+rewards -> metrics -> observations. Resets are requested by the caller (the Gymnasium
+wrappers decide when, following their autoreset semantics).
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+from pathlib import Path
+
+import mujoco
+import numpy as np
+
+from zerowbc_envs.motion.clip import MotionClip
+from zerowbc_envs.motion.resample import resample
+from zerowbc_envs.metrics import METRIC_NAMES, EpisodeMetrics
+from zerowbc_envs.robots import g1
+from zerowbc_envs.robots.g1_data import DEFAULT_JOINT_POS
+from zerowbc_envs.tasks.tracking import observations as obs_terms
+from zerowbc_envs.tasks.tracking import randomization as dr
+from zerowbc_envs.tasks.tracking import rewards as reward_terms
+from zerowbc_envs.tasks.tracking import terminations as term_terms
+from zerowbc_envs.tasks.tracking.config import TrackingEnvConfig
+from zerowbc_envs.tasks.tracking.kernel import METRIC_COLUMNS, N_TERMS, StateIndex, evaluate_batch
+from zerowbc_envs.tasks.tracking.physics import BatchedPhysics
+from zerowbc_envs.tasks.tracking.reference import ReferenceBank
+from zerowbc_envs.utils import rotations as rot
+
+logger = logging.getLogger(__name__)
+
+FOOT_CONTACT_BODIES = g1.FOOT_BODIES
+
+
+@dataclass
+class StepResult:
+    """Outputs of one batched step; the named views are built on demand (they cost time per step)."""
+
+    observation: dict[str, np.ndarray]
+    reward: np.ndarray
+    terminated: np.ndarray
+    truncated: np.ndarray
+    terms: np.ndarray  # (B, len(KERNEL_TERMS)) raw term values
+    metric_values: np.ndarray  # (B, 5) in METRIC_COLUMNS order
+    failure_flags: np.ndarray  # (B, 3) in FAILURE_NAMES order
+    clip_end: np.ndarray
+    time_limit: np.ndarray
+    term_columns: dict[str, int]
+
+    @property
+    def reward_terms(self) -> dict[str, np.ndarray]:
+        return {name: self.terms[:, i] for name, i in self.term_columns.items()}
+
+    @property
+    def metrics(self) -> dict[str, np.ndarray]:
+        return {name: self.metric_values[:, i] for i, name in enumerate(METRIC_COLUMNS)}
+
+    @property
+    def failures(self) -> dict[str, np.ndarray]:
+        return {name: self.failure_flags[:, i] for i, name in enumerate(term_terms.FAILURE_NAMES)}
+
+    @property
+    def time_outs(self) -> dict[str, np.ndarray]:
+        return {"clip_end": self.clip_end, "time_limit": self.time_limit}
+
+
+def load_motions(config: TrackingEnvConfig, motions=None) -> list[MotionClip]:
+    """The clips the task tracks (``motions`` overrides ``config.motions``), resampled to the control rate."""
+    if motions is None:
+        from zerowbc_envs.motion.library import MotionLibrary
+
+        source = config.motions
+        if source == "builtin":
+            motions = MotionLibrary.builtin().clips
+        elif Path(source).is_dir():
+            motions = MotionLibrary.from_folder(source).clips
+        else:
+            from zerowbc_envs.motion.formats import load_motion
+
+            motions = [load_motion(source)]
+    elif hasattr(motions, "clips"):  # a MotionLibrary
+        motions = motions.clips
+    fps = 1.0 / config.control_dt
+    return [clip if abs(clip.fps - fps) < 1e-9 else resample(clip, fps) for clip in motions]
+
+
+class TrackingCore:
+    """State and logic of B tracking environments. Not a Gymnasium object itself."""
+
+    def __init__(self, config: TrackingEnvConfig, num_envs: int, motions=None) -> None:
+        self.config = config
+        self.num_envs = num_envs
+        self.bank = ReferenceBank(load_motions(config, motions), config.control_dt)
+        self.model = g1.build_g1_model(config.robot_mjcf)
+        self.physics = BatchedPhysics(self.model, num_envs, config.decimation, config.num_threads)
+        self.indices = self.physics.indices
+        self._init_robot_constants()
+        self._init_command()
+        self._init_buffers()
+        self._sampling_weights = np.ones((self.bank.num_clips, 1))
+        self._sampling_cdf = self._cdf(self._sampling_weights)
+
+    # ------------------------------------------------------------------ setup
+    def _init_robot_constants(self) -> None:
+        gains = g1.actuator_gains()
+        self.default_joint_pos = np.array([DEFAULT_JOINT_POS.get(n, 0.0) for n in g1.JOINT_NAMES])
+        self.action_scale = gains.action_scale
+        self.joint_limits = self.model.jnt_range[self.indices.joint_ids].copy()
+        bound = np.maximum(np.abs(self.joint_limits[:, 0] - self.default_joint_pos),
+                           np.abs(self.joint_limits[:, 1] - self.default_joint_pos)) / self.action_scale
+        self.action_bound = bound if self.config.action_clip is None else np.full(29, self.config.action_clip)
+        self._neg_action_bound = -self.action_bound
+        self._action_shape = (self.num_envs, 29)
+        self.soft_joint_limits = reward_terms.soft_limits(self.joint_limits, self.config.rewards.soft_limit_factor)
+        names = self.indices.contact_body_names
+        self.undesired_contact_bodies = np.array(
+            [i for i, n in enumerate(names) if n not in g1.CONTACT_ALLOWED_BODIES])
+        self.foot_contact_bodies = np.array([names.index(n) for n in FOOT_CONTACT_BODIES])
+        active = self.config.rewards.active()
+        dt_scale = self.config.control_dt if self.config.rewards.scale_by_dt else 1.0
+        self.term_weights, self.term_sigmas = reward_terms.weight_vector(active, dt_scale)
+        self.active_term_columns = {name: reward_terms.KERNEL_TERMS.index(name) for name in active}
+        t = self.config.terminations
+        self.termination_thresholds = np.array([t.anchor_height, t.anchor_orientation, t.end_effector_height])
+        self.max_episode_steps = self.config.max_episode_steps
+        self.state_index = StateIndex.from_indices(self.indices, self.model.nq, self.model.nv)
+        self.nominal_params = dr.nominal_params(self.model)
+
+    def _init_command(self) -> None:
+        c = self.config.command
+        self.offsets = np.array(c.offsets, dtype=np.int64)
+        self.kernel_offsets = np.concatenate(([0], self.offsets))  # the current frame, then the command frames
+        self.n_current, self.n_short, self.n_long = len(c.current), len(c.short_horizon), len(c.long_horizon)
+        self.kernel_flags = np.array([self.n_current, self.n_short, c.include_current, c.include_long_horizon,
+                                      c.include_interaction, self.config.terminations.enabled], dtype=np.int64)
+        self.policy_layout = obs_terms.policy_layout(self.n_current, self.n_short, self.n_long)
+        self.policy_dim = self.policy_layout["prev_actions"].stop
+        self.critic_layout = obs_terms.critic_layout(self.policy_dim)
+        self.critic_dim = self.critic_layout["physics_params"].stop
+        noise = self.config.observation_noise
+        scale = np.zeros(self.policy_dim)
+        if noise.enabled:
+            for name, value in (("motion_anchor_ori_b", noise.anchor_ori), ("base_ang_vel", noise.base_ang_vel),
+                                ("joint_pos", noise.joint_pos), ("joint_vel", noise.joint_vel)):
+                scale[self.policy_layout[name]] = value
+        self.obs_noise_scale = scale
+
+    def _init_buffers(self) -> None:
+        b = self.num_envs
+        self.clip = np.zeros(b, dtype=np.int64)
+        self.frame = np.zeros(b, dtype=np.int64)
+        self.start_frame = np.zeros(b, dtype=np.int64)
+        self.start_bin = np.zeros(b, dtype=np.int64)
+        self.step_count = np.zeros(b, dtype=np.int64)
+        self.row_start = np.zeros(b, dtype=np.int64)  # table row of the clip's first frame
+        self.last_frame = np.zeros(b, dtype=np.int64)
+        self.last_row = np.zeros(b, dtype=np.int64)
+        self.action = np.zeros((b, 29))
+        self.prev_action = np.zeros((b, 29))
+        self.ctrl = np.zeros((b, self.model.nu))
+        self.push_countdown = np.full(b, -1, dtype=np.int64)
+        self.params = [self.nominal_params] * b
+        self.params_vector = np.tile(self.nominal_params.vector(), (b, 1))
+        self.episode_metrics = EpisodeMetrics(b)
+
+    # ------------------------------------------------------------------ sampling
+    @staticmethod
+    def _cdf(weights: np.ndarray) -> np.ndarray:
+        flat = weights.reshape(-1)
+        total = flat.sum()
+        return np.cumsum(flat) / total
+
+    def set_sampling_weights(self, weights: np.ndarray) -> None:
+        """Clip (n_clips,) or clip x start-bin (n_clips, n_bins) weights for reset sampling."""
+        weights = np.asarray(weights, dtype=float)
+        if weights.ndim == 1:
+            weights = weights[:, None]
+        if weights.ndim != 2 or weights.shape[0] != self.bank.num_clips:
+            raise ValueError(f"sampling weights must have shape ({self.bank.num_clips},) or "
+                             f"({self.bank.num_clips}, n_bins), got {weights.shape}")
+        if not np.all(np.isfinite(weights)) or np.any(weights < 0) or weights.sum() <= 0:
+            raise ValueError("sampling weights must be finite, non-negative and not all zero")
+        self._sampling_weights = weights
+        self._sampling_cdf = self._cdf(weights)
+
+    def sample_start(self, rng: np.random.Generator) -> tuple[int, int, int]:
+        """(clip, start bin, start frame) drawn from the sampling weights."""
+        n_bins = self._sampling_weights.shape[1]
+        flat = int(np.searchsorted(self._sampling_cdf, rng.random(), side="right"))
+        flat = min(flat, self._sampling_cdf.size - 1)
+        clip, start_bin = divmod(flat, n_bins)
+        last_start = max(int(self.bank.lengths[clip]) - 1 - self.config.min_remaining_frames, 0)
+        lo = int(np.floor(start_bin / n_bins * (last_start + 1)))
+        hi = max(int(np.floor((start_bin + 1) / n_bins * (last_start + 1))), lo + 1)
+        return clip, start_bin, int(rng.integers(lo, hi))
+
+    # ------------------------------------------------------------------ reset
+    def reset_envs(self, env_ids: np.ndarray, rngs: list[np.random.Generator],
+                   start: tuple[int, int] | None = None) -> None:
+        """Reset the given environments, each with its own generator (reference state initialization).
+
+        ``start`` = (clip, frame) forces the start instead of drawing it from the sampling weights.
+        """
+        cfg = self.config
+        for i in env_ids:
+            rng = rngs[i]
+            clip, start_bin, frame = (start[0], 0, start[1]) if start is not None else self.sample_start(rng)
+            self.clip[i], self.start_bin[i], self.start_frame[i], self.frame[i] = clip, start_bin, frame, frame
+            if cfg.domain_randomization.enabled:
+                params = dr.sample_params(rng, cfg.domain_randomization, self.model.nu)
+                model = self.physics.own_model(i)
+                dr.apply_params(model, self.model, params)
+                mujoco.mj_setConst(model, self.physics.datas[i])
+                self.params[i] = params
+                self.params_vector[i] = params.vector()
+                self.push_countdown[i] = (dr.sample_push_interval(rng, cfg.domain_randomization, cfg.control_dt)
+                                          if cfg.domain_randomization.pushes else -1)
+            qpos, qvel = self._reference_state(clip, frame, rng)
+            self.ctrl[i, self.indices.actuators] = self.default_joint_pos
+            self.physics.set_state(i, qpos, qvel, self.ctrl[i])
+        env_ids = np.asarray(env_ids, dtype=np.int64)
+        self.row_start[env_ids] = self.bank.offsets[self.clip[env_ids]]
+        self.last_frame[env_ids] = self.bank.lengths[self.clip[env_ids]] - 1
+        self.last_row[env_ids] = self.row_start[env_ids] + self.last_frame[env_ids]
+        self.step_count[env_ids] = 0
+        self.action[env_ids] = 0.0
+        self.prev_action[env_ids] = 0.0
+        self.episode_metrics.reset(env_ids)
+
+    def _reference_state(self, clip: int, frame: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+        """qpos, qvel of the reference frame with the configured reset noise."""
+        noise = self.config.reset_noise
+        s = noise.scale
+        ref = self.bank.frames(self.bank.global_index(np.array([clip]), np.array([frame])))
+        pos = ref.root_pos[0] + rng.uniform(-1, 1, 3) * np.asarray(noise.root_pos) * s
+        rpy = rng.uniform(-1, 1, 3) * np.asarray(noise.root_rpy) * s
+        quat = rot.quat_mul(ref.root_quat[0], _rpy_quat(rpy))
+        lin_vel = ref.root_lin_vel[0] + rng.uniform(-1, 1, 3) * np.asarray(noise.root_lin_vel) * s
+        ang_vel_w = ref.root_ang_vel[0] + rng.uniform(-1, 1, 3) * np.asarray(noise.root_ang_vel) * s
+        joints = ref.joint_pos[0] + rng.uniform(-1, 1, 29) * noise.joint_pos * s
+        limits = reward_terms.soft_limits(self.joint_limits, noise.joint_limit_fraction)
+        joints = np.clip(joints, limits[:, 0], limits[:, 1])
+        qpos = np.zeros(self.model.nq)
+        qvel = np.zeros(self.model.nv)
+        qpos[self.indices.root_qpos] = np.concatenate((pos, quat))
+        qpos[self.indices.joint_qpos] = joints
+        qvel[self.indices.root_qvel] = np.concatenate((lin_vel, rot.quat_rotate_inverse(quat, ang_vel_w)))
+        qvel[self.indices.joint_qvel] = ref.joint_vel[0]
+        return qpos, qvel
+
+    # ------------------------------------------------------------------ step
+    def check_action(self, action: np.ndarray) -> np.ndarray:
+        """Validate a (B, 29) action: NaN/inf raise naming the indices; out-of-range values are clipped."""
+        action = np.asarray(action, dtype=np.float64)
+        if action.shape != self._action_shape:
+            raise ValueError(f"action must have shape ({self.num_envs}, 29) (one offset per G1 joint), "
+                             f"got {action.shape}")
+        if not np.isfinite(action).all():
+            bad = ~np.isfinite(action)
+            where = [tuple(int(v) for v in idx) for idx in np.argwhere(bad)][:10]
+            raise ValueError(f"action has NaN or infinite values at (env, joint) indices {where}; "
+                             f"check the policy output (joint order: zerowbc_envs.robots.g1.JOINT_NAMES)")
+        return np.minimum(np.maximum(action, self._neg_action_bound), self.action_bound)
+
+    def step(self, action: np.ndarray, active: np.ndarray | None = None,
+             rngs: list[np.random.Generator] | None = None) -> StepResult:
+        """Advance the ``active`` environments (all when None) by one control step."""
+        action = self.check_action(action)
+        if active is None:
+            self.prev_action = self.action
+            self.action = action
+            self.step_count += 1
+        else:
+            self.prev_action = np.where(active[:, None], self.action, self.prev_action)
+            self.action = np.where(active[:, None], action, self.action)
+            self.step_count += active
+        self.ctrl[:, self.indices.actuators] = self.default_joint_pos + self.action_scale * self.action
+        self._apply_pushes(active, rngs)
+        self.physics.step(self.ctrl, active)
+        advanced = np.minimum(self.frame + 1, self.last_frame)
+        self.frame = advanced if active is None else np.where(active, advanced, self.frame)
+        return self._evaluate(active, rngs)
+
+    def _apply_pushes(self, active: np.ndarray | None, rngs) -> None:
+        cfg = self.config.domain_randomization
+        if not (cfg.enabled and cfg.pushes) or rngs is None:
+            return
+        active = np.ones(self.num_envs, dtype=bool) if active is None else active
+        due = active & (self.push_countdown == 0)
+        for i in np.flatnonzero(due):
+            self.physics.add_root_velocity(i, dr.sample_push(rngs[i], cfg))
+            self.push_countdown[i] = dr.sample_push_interval(rngs[i], cfg, self.config.control_dt)
+        self.push_countdown = np.where(active & (self.push_countdown > 0), self.push_countdown - 1,
+                                       self.push_countdown)
+
+    def _evaluate(self, active: np.ndarray | None, rngs: list[np.random.Generator] | None) -> StepResult:
+        out = self._run_kernel()
+        terms, failures = out["terms"], out["failures"]
+        clip_end = self.frame >= self.last_frame
+        time_limit = self.step_count >= self.max_episode_steps
+        terminated = failures.any(axis=1)
+        truncated = (clip_end | time_limit) & ~terminated
+        self.episode_metrics.add(out["metrics"], active)
+        return StepResult(self._observation(out, rngs), terms @ self.term_weights, terminated, truncated, terms,
+                          out["metrics"], failures, clip_end, time_limit, self.active_term_columns)
+
+    # ------------------------------------------------------------------ observations
+    def observe(self, rngs: list[np.random.Generator] | None = None) -> dict[str, np.ndarray]:
+        """Observations of the current state of every environment."""
+        return self._observation(self._run_kernel(), rngs)
+
+    def _observation(self, out: dict[str, np.ndarray], rngs) -> dict[str, np.ndarray]:
+        policy = out["policy"]
+        if rngs is not None and self.config.observation_noise.enabled:
+            policy = policy + np.stack([rngs[i].uniform(-1.0, 1.0, self.policy_dim) * self.obs_noise_scale
+                                        for i in range(self.num_envs)])
+        return {"policy": policy.astype(np.float32), "critic": out["critic"].astype(np.float32)}
+
+    def _run_kernel(self) -> dict[str, np.ndarray]:
+        b = self.num_envs
+        out = {
+            "policy": np.empty((b, self.policy_dim)), "critic": np.empty((b, self.critic_dim)),
+            "terms": np.empty((b, N_TERMS)), "failures": np.empty((b, 3), dtype=np.bool_),
+            "metrics": np.empty((b, len(METRIC_COLUMNS))),
+        }
+        si = self.state_index
+        evaluate_batch(
+            self.physics.buffer, self.bank.table, self.row_start, self.last_row, self.frame, self.kernel_offsets,
+            self.action, self.prev_action, self.params_vector,
+            si.root_qpos, si.root_qvel, si.joint_qpos, si.joint_qvel, si.body_pos, si.body_quat, si.body_linvel,
+            si.body_angvel, si.contact_force, self.undesired_contact_bodies, self.foot_contact_bodies,
+            reward_terms.INTER_IN_TRACKED, self.default_joint_pos, self.soft_joint_limits, self.term_sigmas,
+            self.config.rewards.contact_force_threshold, self.termination_thresholds, self.kernel_flags,
+            out["policy"], out["critic"], out["terms"], out["failures"], out["metrics"],
+        )
+        return out
+
+    # ------------------------------------------------------------------ episode summaries
+    def episode_summary(self, env: int, success: bool) -> dict[str, float | int | bool]:
+        means = self.episode_metrics.means()
+        summary: dict[str, float | int | bool] = {
+            "clip": int(self.clip[env]), "start_bin": int(self.start_bin[env]),
+            "start_frame": int(self.start_frame[env]), "length": int(self.step_count[env]), "success": bool(success),
+        }
+        summary.update({name: float(means[name][env]) for name in METRIC_NAMES})
+        return summary
+
+    def close(self) -> None:
+        self.physics.close()
+
+
+def _rpy_quat(rpy: np.ndarray) -> np.ndarray:
+    """Quaternion of intrinsic roll-pitch-yaw (applied as z * y * x)."""
+    qx = rot.axis_angle_to_quat(np.array([rpy[0], 0.0, 0.0]))
+    qy = rot.axis_angle_to_quat(np.array([0.0, rpy[1], 0.0]))
+    qz = rot.axis_angle_to_quat(np.array([0.0, 0.0, rpy[2]]))
+    return rot.quat_mul(qz, rot.quat_mul(qy, qx))

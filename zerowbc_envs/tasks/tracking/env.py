@@ -1,0 +1,188 @@
+"""``ZeroWBC/G1InteractiveTracking-v0``: a simulated Unitree G1 tracks reference motions and interaction targets."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from zerowbc_envs.tasks.tracking.config import TrackingEnvConfig
+from zerowbc_envs.tasks.tracking.core import StepResult, TrackingCore
+from zerowbc_envs.tasks.tracking.kernel import METRIC_COLUMNS
+from zerowbc_envs.tasks.tracking.terminations import FAILURE_NAMES
+from zerowbc_envs.tasks.tracking.observations import TARGET_LAYOUT
+from zerowbc_envs.tasks.tracking.rendering import HumanViewer, OffscreenRenderer
+from zerowbc_envs.tasks.tracking.rewards import INTER_IN_TRACKED
+
+
+def observation_space(core: TrackingCore) -> gym.spaces.Dict:
+    return gym.spaces.Dict({
+        "policy": gym.spaces.Box(-np.inf, np.inf, (core.policy_dim,), np.float32),
+        "critic": gym.spaces.Box(-np.inf, np.inf, (core.critic_dim,), np.float32),
+    })
+
+
+def action_space(core: TrackingCore) -> gym.spaces.Box:
+    bound = core.action_bound.astype(np.float32)
+    return gym.spaces.Box(-bound, bound, dtype=np.float32)
+
+
+def observation_structure(core: TrackingCore) -> dict[str, dict[str, slice]]:
+    """Every named slice of the observation groups, and of one 98-d per-frame target."""
+    return {"policy": dict(core.policy_layout), "critic": dict(core.critic_layout), "target": dict(TARGET_LAYOUT)}
+
+
+def step_info(core: TrackingCore, result: StepResult, env: int) -> dict[str, Any]:
+    """The per-step info of one environment (plain Python numbers)."""
+    terms = result.terms[env].tolist()
+    metrics = result.metric_values[env].tolist()
+    failures = result.failure_flags[env].tolist()
+    termination = dict(zip(FAILURE_NAMES, failures))
+    termination["clip_end"] = bool(result.clip_end[env])
+    termination["time_limit"] = bool(result.time_limit[env])
+    return {
+        "clip": int(core.clip[env]),
+        "clip_name": core.bank.names[core.clip[env]],
+        "frame": int(core.frame[env]),
+        "reward_terms": {name: terms[i] for name, i in result.term_columns.items()},
+        "metrics": dict(zip(METRIC_COLUMNS, metrics)),
+        "termination": termination,
+    }
+
+
+class G1InteractiveTrackingEnv(gym.Env):
+    """Whole-body interactive motion tracking on a simulated Unitree G1 (29 DoF) in MuJoCo.
+
+    ## Action Space
+    ``Box(-b, b, (29,))``: joint-position offsets in Unitree's joint order; the PD target is
+    ``q* = q_default + scale * a`` with ``scale = 0.25 tau_max / kp`` per joint. The bound ``b``
+    covers each joint's range. NaN or infinite actions raise ``ValueError``; others are clipped.
+
+    ## Observation Space
+    ``Dict(policy=Box(880), critic=Box(1149))``. ``policy`` is the actor's input: the 784-d motion
+    command (current, +1/+2 and +5..+25 frame targets of 98 dims each) and 96-d proprioception.
+    ``critic`` appends privileged terms. :attr:`observation_structure` names every slice.
+
+    ## Rewards
+    ``sum_i w_i * term_i * dt`` over the paper's task table (wrist/foot interaction position and
+    velocity, root position, root angular velocity, reference joint position and velocity;
+    world-frame interaction terms) and regularization table (action rate, joint limits, undesired
+    contacts). Raw terms are in ``info["reward_terms"]``; weights in ``config.rewards``.
+
+    ## Starting State
+    A clip and start frame drawn from the sampling weights (uniform by default; see
+    :meth:`set_sampling_weights`), the robot placed on the reference with small noise.
+
+    ## Episode End
+    Terminated when the pelvis height error exceeds 0.25 m, the pelvis tilt differs by more than
+    0.8 in projected gravity, or a wrist/ankle height error exceeds 0.25 m. Truncated at the clip's
+    last frame or after ``episode_length_s``. ``info["motion_episode"]`` then holds the episode's
+    clip, success flag and mean MPJPE, MPJAE, MPJVE, MPIPE and MPIVE.
+
+    ## Arguments
+    ``config``: :class:`~zerowbc_envs.tasks.tracking.config.TrackingEnvConfig`; ``motions``: a
+    MotionLibrary or list of MotionClip overriding ``config.motions``; ``render_mode``:
+    ``"rgb_array"`` or ``"human"``. ``reset(options={"clip": name_or_index, "start_frame": f})``
+    starts a chosen clip.
+
+    ## Version History
+    v0: initial release.
+    """
+
+    metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 50}
+
+    def __init__(self, config: TrackingEnvConfig | None = None, motions=None, render_mode: str | None = None):
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"render_mode must be one of {self.metadata['render_modes']}, got {render_mode!r}")
+        self.config = config or TrackingEnvConfig()
+        self.render_mode = render_mode
+        self.core = TrackingCore(self.config, 1, motions)
+        self.observation_space = observation_space(self.core)
+        self.action_space = action_space(self.core)
+        self.observation_structure = observation_structure(self.core)
+        self._offscreen: OffscreenRenderer | None = None
+        self._viewer: HumanViewer | None = None
+
+    # ------------------------------------------------------------------ gymnasium API
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        core = self.core
+        start = self._forced_start(options) if options and ("clip" in options or "start_frame" in options) else None
+        core.reset_envs(np.array([0]), [self.np_random], start)
+        obs = core.observe(rngs=[self.np_random])
+        return self._single(obs), {"clip": int(core.clip[0]), "clip_name": core.bank.names[core.clip[0]],
+                                   "frame": int(core.frame[0])}
+
+    def step(self, action):
+        core = self.core
+        result = core.step(np.asarray(action, dtype=np.float64).reshape(1, -1), rngs=[self.np_random])
+        terminated, truncated = bool(result.terminated[0]), bool(result.truncated[0])
+        info = step_info(core, result, 0)
+        if terminated or truncated:
+            info["motion_episode"] = core.episode_summary(0, success=not terminated)
+        if self.render_mode == "human":
+            self.render()
+        return self._single(result.observation), float(result.reward[0]), terminated, truncated, info
+
+    def render(self):
+        if self.render_mode is None:
+            gym.logger.warn("render() called without a render_mode; pass render_mode='rgb_array' to gym.make")
+            return None
+        if self.render_mode == "human":
+            if self._viewer is None:
+                self._viewer = HumanViewer(self.core.physics.models[0], self.core.physics.datas[0])
+            self._viewer.render(self._target_markers())
+            return None
+        return self.render_camera(self.config.render_camera, markers=True)
+
+    def render_camera(self, camera: str = "chest_camera", markers: bool = False) -> np.ndarray:
+        """An RGB image (H, W, 3) from a camera of the model, e.g. the egocentric ``chest_camera``."""
+        if self._offscreen is None:
+            height, width = self.config.render_size
+            self._offscreen = OffscreenRenderer(self.core.physics.models[0], height, width)
+        return self._offscreen.render(self.core.physics.datas[0], camera,
+                                      self._target_markers() if markers else None)
+
+    def _target_markers(self) -> np.ndarray:
+        core = self.core
+        return core.bank.frames(core.bank.global_index(core.clip, core.frame)).inter_pos_w[0]
+
+    def close(self):
+        for renderer in (self._offscreen, self._viewer):
+            if renderer is not None:
+                renderer.close()
+        self._offscreen = self._viewer = None
+        self.core.close()
+
+    # ------------------------------------------------------------------ task API
+    def set_sampling_weights(self, weights: np.ndarray) -> None:
+        """Reset-sampling weights per clip (n_clips,) or per clip and start-time bin (n_clips, n_bins)."""
+        self.core.set_sampling_weights(weights)
+
+    @property
+    def clip_names(self) -> tuple[str, ...]:
+        return self.core.bank.names
+
+    @property
+    def interaction_body_indices(self) -> np.ndarray:
+        return INTER_IN_TRACKED
+
+    def _forced_start(self, options: dict) -> tuple[int, int]:
+        core = self.core
+        clip = options.get("clip", 0)
+        if isinstance(clip, str):
+            if clip not in core.bank.names:
+                raise ValueError(f"unknown clip {clip!r}; available: {list(core.bank.names)}")
+            clip = core.bank.names.index(clip)
+        if not 0 <= int(clip) < core.bank.num_clips:
+            raise ValueError(f"clip index {clip} out of range [0, {core.bank.num_clips})")
+        start = int(options.get("start_frame", 0))
+        if not 0 <= start < core.bank.lengths[clip]:
+            raise ValueError(f"start_frame {start} outside clip {core.bank.names[clip]!r} "
+                             f"(0..{core.bank.lengths[clip] - 1})")
+        return int(clip), start
+
+    @staticmethod
+    def _single(obs: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        return {key: value[0] for key, value in obs.items()}

@@ -1,0 +1,149 @@
+"""Batched MuJoCo physics for B robots: one (MjModel, MjData) pair per environment.
+
+Stepping splits ``mj_step`` at the control boundary so that no physics work is
+repeated: every ``MjData`` is kept *after* ``mj_step1`` (positions, velocities and
+their sensors computed for the current state). A control step then runs
+``mj_step2`` with the new control (finishing the first substep), ``decimation - 1``
+full ``mj_step`` calls, and ``mj_step1`` again, so observations read sensors of the
+*final* state at the cost of exactly ``decimation`` physics steps. Contact-force
+sensors (acceleration stage) hold the values of the last substep.
+
+MuJoCo releases the GIL inside these calls, so a thread pool steps the
+environments on all cores; the per-environment Python work is a few calls.
+"""
+
+from __future__ import annotations
+
+import copy
+import os
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+
+from zerowbc_envs.robots.g1 import G1Indices
+from zerowbc_envs.utils import rotations as rot
+
+
+@dataclass
+class RobotState:
+    """Batched robot state read from physics, all (B, ...)."""
+
+    root_pos: np.ndarray  # (B, 3) world
+    root_quat: np.ndarray  # (B, 4) wxyz
+    root_lin_vel_w: np.ndarray  # (B, 3)
+    root_ang_vel_b: np.ndarray  # (B, 3) body frame (MuJoCo free-joint convention)
+    joint_pos: np.ndarray  # (B, 29)
+    joint_vel: np.ndarray  # (B, 29)
+    body_pos_w: np.ndarray  # (B, 14, 3) tracked bodies
+    body_quat_w: np.ndarray  # (B, 14, 4)
+    body_lin_vel_w: np.ndarray  # (B, 14, 3)
+    body_ang_vel_w: np.ndarray  # (B, 14, 3)
+    contact_force: np.ndarray  # (B, n_robot_bodies, 3) net contact force per body
+
+    @property
+    def root_ang_vel_w(self) -> np.ndarray:
+        return rot.quat_rotate(self.root_quat, self.root_ang_vel_b)
+
+    @property
+    def root_lin_vel_b(self) -> np.ndarray:
+        return rot.quat_rotate_inverse(self.root_quat, self.root_lin_vel_w)
+
+
+def read_state(qpos: np.ndarray, qvel: np.ndarray, sensordata: np.ndarray, indices: G1Indices) -> RobotState:
+    """Slice batched (B, nq), (B, nv), (B, nsensordata) arrays into a :class:`RobotState`."""
+    root = qpos[:, indices.root_qpos]
+    root_vel = qvel[:, indices.root_qvel]
+    return RobotState(
+        root_pos=root[:, :3],
+        root_quat=root[:, 3:7],
+        root_lin_vel_w=root_vel[:, :3],
+        root_ang_vel_b=root_vel[:, 3:6],
+        joint_pos=qpos[:, indices.joint_qpos],
+        joint_vel=qvel[:, indices.joint_qvel],
+        body_pos_w=sensordata[:, indices.body_pos],
+        body_quat_w=sensordata[:, indices.body_quat],
+        body_lin_vel_w=sensordata[:, indices.body_linvel],
+        body_ang_vel_w=sensordata[:, indices.body_angvel],
+        contact_force=sensordata[:, indices.contact_force],
+    )
+
+
+class BatchedPhysics:
+    """B environments of one compiled G1 model, optionally with per-environment model copies."""
+
+    def __init__(self, model: mujoco.MjModel, num_envs: int, decimation: int, num_threads: int | None = None):
+        self.base_model = model
+        self.num_envs = num_envs
+        self.decimation = decimation
+        self.models = [model] * num_envs
+        self.datas = [mujoco.MjData(model) for _ in range(num_envs)]
+        self.indices = G1Indices.from_model(model)
+        # One row per environment: [qpos | qvel | sensordata]; the named arrays are views of it.
+        self.buffer = np.zeros((num_envs, model.nq + model.nv + model.nsensordata))
+        self.qpos = self.buffer[:, :model.nq]
+        self.qvel = self.buffer[:, model.nq:model.nq + model.nv]
+        self.sensordata = self.buffer[:, model.nq + model.nv:]
+        threads = num_threads or min(os.cpu_count() or 1, num_envs)
+        self.num_threads = max(1, min(threads, num_envs))
+        self._pool = ThreadPoolExecutor(self.num_threads) if self.num_threads > 1 else None
+
+    def own_model(self, env: int) -> mujoco.MjModel:
+        """A private copy of the model for environment ``env`` (for domain randomization)."""
+        if self.models[env] is self.base_model:
+            self.models[env] = copy.copy(self.base_model)  # MjModel's copy is a deep copy
+        return self.models[env]
+
+    def set_state(self, env: int, qpos: np.ndarray, qvel: np.ndarray, ctrl: np.ndarray) -> None:
+        """Place environment ``env`` in a state and complete a forward pass (the post-step1 invariant)."""
+        model, data = self.models[env], self.datas[env]
+        mujoco.mj_resetData(model, data)
+        data.qpos[:] = qpos
+        data.qvel[:] = qvel
+        data.ctrl[:] = ctrl
+        mujoco.mj_forward(model, data)
+        self._gather(env)
+
+    def add_root_velocity(self, env: int, delta: np.ndarray) -> None:
+        """Velocity kick on the floating base (a push); recomputes velocity-stage quantities."""
+        model, data = self.models[env], self.datas[env]
+        data.qvel[self.indices.root_qvel] += delta
+        mujoco.mj_step1(model, data)
+        self._gather(env)
+
+    def step(self, ctrl: np.ndarray, active: np.ndarray | None = None) -> None:
+        """Advance the ``active`` environments (all when None) by one control step with controls ``ctrl`` (B, nu)."""
+        envs = range(self.num_envs) if active is None else np.flatnonzero(active)
+        if self._pool is None or len(envs) < 2:
+            self._step_range(envs, ctrl)
+        else:
+            chunks = np.array_split(envs, min(self.num_threads, len(envs)))
+            list(self._pool.map(lambda chunk: self._step_range(chunk, ctrl), chunks))
+
+    def _step_range(self, envs: np.ndarray, ctrl: np.ndarray) -> None:
+        substeps = self.decimation - 1
+        for i in envs:
+            model, data = self.models[i], self.datas[i]
+            data.ctrl[:] = ctrl[i]
+            mujoco.mj_step2(model, data)
+            if substeps:
+                mujoco.mj_step(model, data, substeps)
+            mujoco.mj_step1(model, data)
+            self._gather(i)
+
+    def _gather(self, i: int) -> None:
+        data = self.datas[i]
+        row = self.buffer[i]
+        nq, nv = self.base_model.nq, self.base_model.nv
+        row[:nq] = data.qpos
+        row[nq:nq + nv] = data.qvel
+        row[nq + nv:] = data.sensordata
+
+    def state(self) -> RobotState:
+        return read_state(self.qpos, self.qvel, self.sensordata, self.indices)
+
+    def close(self) -> None:
+        if self._pool is not None:
+            self._pool.shutdown(wait=False)
+            self._pool = None

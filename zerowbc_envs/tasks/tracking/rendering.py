@@ -1,0 +1,69 @@
+"""Offscreen and on-screen rendering of one environment, with the interaction targets drawn as markers."""
+
+from __future__ import annotations
+
+import os
+
+import mujoco
+import numpy as np
+
+# Target markers: root, wrists, feet of g_inter, drawn as translucent spheres.
+_MARKER_RGBA = np.array([0.1, 0.8, 0.3, 0.6], dtype=np.float32)
+_MARKER_RADIUS = 0.035
+
+
+def _add_markers(scene: mujoco.MjvScene, positions: np.ndarray) -> None:
+    for pos in positions:
+        if scene.ngeom >= scene.maxgeom:
+            return
+        mujoco.mjv_initGeom(
+            scene.geoms[scene.ngeom], type=mujoco.mjtGeom.mjGEOM_SPHERE,
+            size=np.array([_MARKER_RADIUS, 0, 0]), pos=np.asarray(pos, dtype=np.float64),
+            mat=np.eye(3).reshape(-1), rgba=_MARKER_RGBA,
+        )
+        scene.ngeom += 1
+
+
+class OffscreenRenderer:
+    """RGB frames from a named camera; works headless with MUJOCO_GL=egl (or osmesa)."""
+
+    def __init__(self, model: mujoco.MjModel, height: int, width: int) -> None:
+        try:
+            self._renderer = mujoco.Renderer(model, height=height, width=width)
+        except Exception as error:  # the GL backend reports many different exception types
+            raise RuntimeError(
+                f"offscreen rendering failed ({error}); on a machine without a display set MUJOCO_GL=egl "
+                f"(or MUJOCO_GL=osmesa) before importing mujoco (current: {os.environ.get('MUJOCO_GL')!r})"
+            ) from error
+
+    def render(self, data: mujoco.MjData, camera: str, markers: np.ndarray | None = None) -> np.ndarray:
+        self._renderer.update_scene(data, camera=camera)
+        if markers is not None:
+            _add_markers(self._renderer.scene, markers)
+        return self._renderer.render().copy()
+
+    def close(self) -> None:
+        self._renderer.close()
+
+
+class HumanViewer:
+    """MuJoCo's passive viewer window, synchronised on each render call."""
+
+    def __init__(self, model: mujoco.MjModel, data: mujoco.MjData) -> None:
+        import mujoco.viewer
+
+        try:
+            self._viewer = mujoco.viewer.launch_passive(model, data)
+        except Exception as error:
+            raise RuntimeError(f"render_mode='human' needs a display ({error}); use render_mode='rgb_array' "
+                               f"on headless machines") from error
+
+    def render(self, markers: np.ndarray | None = None) -> None:
+        with self._viewer.lock():
+            self._viewer.user_scn.ngeom = 0
+            if markers is not None:
+                _add_markers(self._viewer.user_scn, markers)
+        self._viewer.sync()
+
+    def close(self) -> None:
+        self._viewer.close()

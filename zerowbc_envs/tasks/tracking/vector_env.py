@@ -1,0 +1,137 @@
+"""Native batched vector version of ``ZeroWBC/G1InteractiveTracking-v0``.
+
+Observations, rewards and terminations are computed once for the whole batch in numpy;
+physics runs on a thread pool (MuJoCo releases the GIL). Autoreset follows Gymnasium 1.x's
+default next-step semantics: the step after an episode ends resets that sub-environment,
+ignores its action and returns its first observation with zero reward. Sub-environment ``i``
+seeded with ``seed + i`` produces the same transitions as a single environment seeded so.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium.utils import seeding
+from gymnasium.vector import AutoresetMode, VectorEnv
+from gymnasium.vector.utils import batch_space
+
+from zerowbc_envs.tasks.tracking.config import TrackingEnvConfig
+from zerowbc_envs.tasks.tracking.core import StepResult, TrackingCore
+from zerowbc_envs.tasks.tracking.env import action_space, observation_space, observation_structure
+from zerowbc_envs.tasks.tracking.rendering import OffscreenRenderer
+
+
+def _masked(values: dict[str, np.ndarray], mask: np.ndarray) -> dict[str, np.ndarray]:
+    """Gymnasium's vector-info layout: every key has a boolean ``_key`` mask beside it."""
+    out: dict[str, np.ndarray] = {}
+    for name, value in values.items():
+        out[name] = value
+        out[f"_{name}"] = mask
+    return out
+
+
+class G1InteractiveTrackingVectorEnv(VectorEnv):
+    """``num_envs`` G1 tracking environments stepped as one batch. See the single env for the task."""
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 50, "autoreset_mode": AutoresetMode.NEXT_STEP}
+
+    def __init__(self, num_envs: int, config: TrackingEnvConfig | None = None, motions=None,
+                 render_mode: str | None = None, max_episode_steps: int | None = None):
+        if num_envs < 1:
+            raise ValueError(f"num_envs must be >= 1, got {num_envs}")
+        config = config or TrackingEnvConfig()
+        if max_episode_steps is not None:
+            config = dataclasses.replace(config, episode_length_s=max_episode_steps * config.control_dt)
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"the vector env renders only 'rgb_array' (sub-env 0), got {render_mode!r}")
+        self.config = config
+        self.num_envs = num_envs
+        self.render_mode = render_mode
+        self.core = TrackingCore(config, num_envs, motions)
+        self.single_observation_space = observation_space(self.core)
+        self.single_action_space = action_space(self.core)
+        self.observation_space = batch_space(self.single_observation_space, num_envs)
+        self.action_space = batch_space(self.single_action_space, num_envs)
+        self.observation_structure = observation_structure(self.core)
+        self._rngs = [seeding.np_random()[0] for _ in range(num_envs)]
+        self._autoreset = np.zeros(num_envs, dtype=bool)
+        self._renderer: OffscreenRenderer | None = None
+
+    def reset(self, *, seed: int | list[int | None] | None = None, options: dict | None = None):
+        if seed is not None:
+            seeds = [seed + i for i in range(self.num_envs)] if isinstance(seed, int) else list(seed)
+            if len(seeds) != self.num_envs:
+                raise ValueError(f"got {len(seeds)} seeds for {self.num_envs} environments")
+            self._rngs = [seeding.np_random(s)[0] if s is not None else rng for s, rng in zip(seeds, self._rngs)]
+        mask = np.ones(self.num_envs, dtype=bool)
+        if options and "reset_mask" in options:
+            mask = np.asarray(options["reset_mask"], dtype=bool)
+        env_ids = np.flatnonzero(mask)
+        self.core.reset_envs(env_ids, self._rngs)
+        self._autoreset[env_ids] = False
+        obs = self.core.observe(rngs=self._rngs)
+        return obs, self._reset_info(mask)
+
+    def step(self, actions):
+        core = self.core
+        resetting = self._autoreset.copy()
+        if resetting.any():
+            core.reset_envs(np.flatnonzero(resetting), self._rngs)
+        active = ~resetting
+        result = core.step(np.asarray(actions, dtype=np.float64), active, self._rngs)
+        reward = np.where(active, result.reward, 0.0)
+        terminated = result.terminated & active
+        truncated = result.truncated & active
+        info = self._step_info(result, active, terminated, truncated)
+        if resetting.any():
+            info.update(self._reset_info(resetting))
+        self._autoreset = terminated | truncated
+        return result.observation, reward, terminated, truncated, info
+
+    def _reset_info(self, mask: np.ndarray) -> dict[str, Any]:
+        return _masked({"clip": self.core.clip.copy(), "frame": self.core.frame.copy()}, mask)
+
+    def _step_info(self, result: StepResult, active, terminated, truncated) -> dict[str, Any]:
+        core = self.core
+        info: dict[str, Any] = _masked({"clip": core.clip.copy(), "frame": core.frame.copy()}, active)
+        info["reward_terms"], info["_reward_terms"] = _masked(result.reward_terms, active), active
+        info["metrics"], info["_metrics"] = _masked(result.metrics, active), active
+        info["termination"] = _masked({**result.failures, **result.time_outs}, active)
+        info["_termination"] = active
+        done = terminated | truncated
+        if done.any():
+            means = core.episode_metrics.means()
+            episode = {
+                "clip": core.clip.copy(), "start_bin": core.start_bin.copy(), "start_frame": core.start_frame.copy(),
+                "length": core.step_count.copy(), "success": ~terminated, **{k: v.copy() for k, v in means.items()},
+            }
+            info["motion_episode"], info["_motion_episode"] = _masked(episode, done), done
+        return info
+
+    def set_sampling_weights(self, weights: np.ndarray) -> None:
+        """Reset-sampling weights per clip (n_clips,) or per clip and start bin (n_clips, n_bins)."""
+        self.core.set_sampling_weights(weights)
+
+    @property
+    def clip_names(self) -> tuple[str, ...]:
+        return self.core.bank.names
+
+    def render(self):
+        if self.render_mode != "rgb_array":
+            gym.logger.warn("render() needs render_mode='rgb_array'")
+            return None
+        if self._renderer is None:
+            height, width = self.config.render_size
+            self._renderer = OffscreenRenderer(self.core.physics.models[0], height, width)
+        core = self.core
+        markers = core.bank.frames(core.bank.global_index(core.clip[:1], core.frame[:1])).inter_pos_w[0]
+        return self._renderer.render(core.physics.datas[0], self.config.render_camera, markers)
+
+    def close_extras(self, **kwargs):
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+        self.core.close()
