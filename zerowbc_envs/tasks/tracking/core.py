@@ -8,6 +8,7 @@ wrappers decide when, following their autoreset semantics).
 from __future__ import annotations
 
 import logging
+import math
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -24,10 +25,19 @@ from zerowbc_envs.tasks.tracking import randomization as dr
 from zerowbc_envs.tasks.tracking import rewards as reward_terms
 from zerowbc_envs.tasks.tracking import terminations as term_terms
 from zerowbc_envs.tasks.tracking.config import TrackingEnvConfig
-from zerowbc_envs.tasks.tracking.kernel import METRIC_COLUMNS, N_TERMS, StateIndex, evaluate_batch
+from zerowbc_envs.tasks.tracking.kernel import (
+    FLAG_NAMES,
+    METRIC_COLUMNS,
+    StateIndex,
+    evaluate_batch,
+    prepare_step,
+    output_layout,
+    pack_float_constants,
+    pack_int_constants,
+)
 from zerowbc_envs.tasks.tracking.physics import BatchedPhysics
-from zerowbc_envs.tasks.tracking.reference import ReferenceBank
-from zerowbc_envs.utils import rotations as rot
+from zerowbc_envs.tasks.tracking.reference import REF_COLUMNS, ReferenceBank
+from zerowbc_envs.utils import jit_rotations as jr
 
 logger = logging.getLogger(__name__)
 
@@ -36,7 +46,7 @@ FOOT_CONTACT_BODIES = g1.FOOT_BODIES
 
 @dataclass
 class StepResult:
-    """Outputs of one batched step; the named views are built on demand (they cost time per step)."""
+    """Outputs of one batched step, as views of the kernel's output; named dicts are built on demand."""
 
     observation: dict[str, np.ndarray]
     reward: np.ndarray
@@ -44,9 +54,7 @@ class StepResult:
     truncated: np.ndarray
     terms: np.ndarray  # (B, len(KERNEL_TERMS)) raw term values
     metric_values: np.ndarray  # (B, 5) in METRIC_COLUMNS order
-    failure_flags: np.ndarray  # (B, 3) in FAILURE_NAMES order
-    clip_end: np.ndarray
-    time_limit: np.ndarray
+    flags: np.ndarray  # (B, 7) 0/1 in FLAG_NAMES order
     term_columns: dict[str, int]
 
     @property
@@ -59,11 +67,11 @@ class StepResult:
 
     @property
     def failures(self) -> dict[str, np.ndarray]:
-        return {name: self.failure_flags[:, i] for i, name in enumerate(term_terms.FAILURE_NAMES)}
+        return {name: self.flags[:, FLAG_NAMES.index(name)] > 0 for name in term_terms.FAILURE_NAMES}
 
     @property
     def time_outs(self) -> dict[str, np.ndarray]:
-        return {"clip_end": self.clip_end, "time_limit": self.time_limit}
+        return {name: self.flags[:, FLAG_NAMES.index(name)] > 0 for name in term_terms.TIME_OUT_NAMES}
 
 
 def load_motions(config: TrackingEnvConfig, motions=None) -> list[MotionClip]:
@@ -111,7 +119,6 @@ class TrackingCore:
         bound = np.maximum(np.abs(self.joint_limits[:, 0] - self.default_joint_pos),
                            np.abs(self.joint_limits[:, 1] - self.default_joint_pos)) / self.action_scale
         self.action_bound = bound if self.config.action_clip is None else np.full(29, self.config.action_clip)
-        self._neg_action_bound = -self.action_bound
         self._action_shape = (self.num_envs, 29)
         self.soft_joint_limits = reward_terms.soft_limits(self.joint_limits, self.config.rewards.soft_limit_factor)
         names = self.indices.contact_body_names
@@ -127,14 +134,16 @@ class TrackingCore:
         self.max_episode_steps = self.config.max_episode_steps
         self.state_index = StateIndex.from_indices(self.indices, self.model.nq, self.model.nv)
         self.nominal_params = dr.nominal_params(self.model)
+        self._fconst = pack_float_constants(self.default_joint_pos, self.soft_joint_limits, self.term_sigmas,
+                                            self.term_weights, self.termination_thresholds,
+                                            self.config.rewards.contact_force_threshold)
+        self._actuator_cols = np.asarray(self.indices.actuators, dtype=np.int64)
 
     def _init_command(self) -> None:
         c = self.config.command
         self.offsets = np.array(c.offsets, dtype=np.int64)
         self.kernel_offsets = np.concatenate(([0], self.offsets))  # the current frame, then the command frames
         self.n_current, self.n_short, self.n_long = len(c.current), len(c.short_horizon), len(c.long_horizon)
-        self.kernel_flags = np.array([self.n_current, self.n_short, c.include_current, c.include_long_horizon,
-                                      c.include_interaction, self.config.terminations.enabled], dtype=np.int64)
         self.policy_layout = obs_terms.policy_layout(self.n_current, self.n_short, self.n_long)
         self.policy_dim = self.policy_layout["prev_actions"].stop
         self.critic_layout = obs_terms.critic_layout(self.policy_dim)
@@ -146,17 +155,24 @@ class TrackingCore:
                                 ("joint_pos", noise.joint_pos), ("joint_vel", noise.joint_vel)):
                 scale[self.policy_layout[name]] = value
         self.obs_noise_scale = scale
+        reset = self.config.reset_noise
+        self._reset_noise_scale = reset.scale * np.concatenate(
+            (reset.root_pos, reset.root_rpy, reset.root_lin_vel, reset.root_ang_vel, np.full(29, reset.joint_pos)))
+        self._reset_limits = reward_terms.soft_limits(self.joint_limits, reset.joint_limit_fraction)
+        self._iconst = pack_int_constants(
+            self.state_index, self.undesired_contact_bodies, self.foot_contact_bodies, reward_terms.INTER_IN_TRACKED,
+            self.n_current, self.n_short, c.include_current, c.include_long_horizon, c.include_interaction,
+            self.config.terminations.enabled, self.max_episode_steps)
+        self.output_layout = output_layout(self.policy_dim, self.critic_dim)
 
     def _init_buffers(self) -> None:
         b = self.num_envs
         self.clip = np.zeros(b, dtype=np.int64)
-        self.frame = np.zeros(b, dtype=np.int64)
         self.start_frame = np.zeros(b, dtype=np.int64)
         self.start_bin = np.zeros(b, dtype=np.int64)
-        self.step_count = np.zeros(b, dtype=np.int64)
-        self.row_start = np.zeros(b, dtype=np.int64)  # table row of the clip's first frame
-        self.last_frame = np.zeros(b, dtype=np.int64)
-        self.last_row = np.zeros(b, dtype=np.int64)
+        # Per-env integers the kernel reads: first table row of the clip, its last row, frame, episode step.
+        self.cursor = np.zeros((b, 4), dtype=np.int64)
+        self.row_start, self.last_row, self.frame, self.step_count = (self.cursor[:, i] for i in range(4))
         self.action = np.zeros((b, 29))
         self.prev_action = np.zeros((b, 29))
         self.ctrl = np.zeros((b, self.model.nu))
@@ -164,6 +180,7 @@ class TrackingCore:
         self.params = [self.nominal_params] * b
         self.params_vector = np.tile(self.nominal_params.vector(), (b, 1))
         self.episode_metrics = EpisodeMetrics(b)
+        self._all_active = np.ones(b, dtype=bool)
 
     # ------------------------------------------------------------------ sampling
     @staticmethod
@@ -222,65 +239,52 @@ class TrackingCore:
             self.physics.set_state(i, qpos, qvel, self.ctrl[i])
         env_ids = np.asarray(env_ids, dtype=np.int64)
         self.row_start[env_ids] = self.bank.offsets[self.clip[env_ids]]
-        self.last_frame[env_ids] = self.bank.lengths[self.clip[env_ids]] - 1
-        self.last_row[env_ids] = self.row_start[env_ids] + self.last_frame[env_ids]
+        self.last_row[env_ids] = self.row_start[env_ids] + self.bank.lengths[self.clip[env_ids]] - 1
         self.step_count[env_ids] = 0
         self.action[env_ids] = 0.0
         self.prev_action[env_ids] = 0.0
         self.episode_metrics.reset(env_ids)
 
     def _reference_state(self, clip: int, frame: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
-        """qpos, qvel of the reference frame with the configured reset noise."""
-        noise = self.config.reset_noise
-        s = noise.scale
-        ref = self.bank.frames(self.bank.global_index(np.array([clip]), np.array([frame])))
-        pos = ref.root_pos[0] + rng.uniform(-1, 1, 3) * np.asarray(noise.root_pos) * s
-        rpy = rng.uniform(-1, 1, 3) * np.asarray(noise.root_rpy) * s
-        quat = rot.quat_mul(ref.root_quat[0], _rpy_quat(rpy))
-        lin_vel = ref.root_lin_vel[0] + rng.uniform(-1, 1, 3) * np.asarray(noise.root_lin_vel) * s
-        ang_vel_w = ref.root_ang_vel[0] + rng.uniform(-1, 1, 3) * np.asarray(noise.root_ang_vel) * s
-        joints = ref.joint_pos[0] + rng.uniform(-1, 1, 29) * noise.joint_pos * s
-        limits = reward_terms.soft_limits(self.joint_limits, noise.joint_limit_fraction)
-        joints = np.clip(joints, limits[:, 0], limits[:, 1])
+        """qpos, qvel of the reference frame with the configured reset noise (one draw of 41 uniforms)."""
+        row = self.bank.table[self.bank.offsets[clip] + min(frame, self.bank.lengths[clip] - 1)]
+        noise = rng.uniform(-1.0, 1.0, self._reset_noise_scale.size) * self._reset_noise_scale
+        roll, pitch, yaw = noise[3:6]
+        quat = np.empty(4)
+        jr.quat_mul(row[REF_COLUMNS["root_quat"]], _rpy_quat(roll, pitch, yaw), quat)
+        ang_vel_b = np.empty(3)
+        jr.rotate(quat, row[REF_COLUMNS["root_ang_vel"]] + noise[9:12], ang_vel_b, True)
         qpos = np.zeros(self.model.nq)
         qvel = np.zeros(self.model.nv)
-        qpos[self.indices.root_qpos] = np.concatenate((pos, quat))
-        qpos[self.indices.joint_qpos] = joints
-        qvel[self.indices.root_qvel] = np.concatenate((lin_vel, rot.quat_rotate_inverse(quat, ang_vel_w)))
-        qvel[self.indices.joint_qvel] = ref.joint_vel[0]
+        qpos[self.indices.root_qpos[:3]] = row[REF_COLUMNS["root_pos"]] + noise[0:3]
+        qpos[self.indices.root_qpos[3:]] = quat
+        qpos[self.indices.joint_qpos] = np.clip(row[REF_COLUMNS["joint_pos"]] + noise[12:], self._reset_limits[:, 0],
+                                                self._reset_limits[:, 1])
+        qvel[self.indices.root_qvel[:3]] = row[REF_COLUMNS["root_lin_vel"]] + noise[6:9]
+        qvel[self.indices.root_qvel[3:]] = ang_vel_b
+        qvel[self.indices.joint_qvel] = row[REF_COLUMNS["joint_vel"]]
         return qpos, qvel
 
     # ------------------------------------------------------------------ step
-    def check_action(self, action: np.ndarray) -> np.ndarray:
-        """Validate a (B, 29) action: NaN/inf raise naming the indices; out-of-range values are clipped."""
+    def step(self, action: np.ndarray, active: np.ndarray | None = None,
+             rngs: list[np.random.Generator] | None = None) -> StepResult:
+        """Advance the ``active`` environments (all when None) by one control step.
+
+        ``action`` (B, 29): NaN or infinite entries raise ``ValueError`` naming them; other values are
+        clipped to the action bounds.
+        """
         action = np.asarray(action, dtype=np.float64)
         if action.shape != self._action_shape:
             raise ValueError(f"action must have shape ({self.num_envs}, 29) (one offset per G1 joint), "
                              f"got {action.shape}")
-        if not np.isfinite(action).all():
-            bad = ~np.isfinite(action)
-            where = [tuple(int(v) for v in idx) for idx in np.argwhere(bad)][:10]
+        mask = self._all_active if active is None else active
+        if prepare_step(action, self.action_bound, self.default_joint_pos, self.action_scale, self._actuator_cols,
+                        mask, self.cursor, self.action, self.prev_action, self.ctrl) >= 0:
+            where = [tuple(int(v) for v in idx) for idx in np.argwhere(~np.isfinite(action))][:10]
             raise ValueError(f"action has NaN or infinite values at (env, joint) indices {where}; "
                              f"check the policy output (joint order: zerowbc_envs.robots.g1.JOINT_NAMES)")
-        return np.minimum(np.maximum(action, self._neg_action_bound), self.action_bound)
-
-    def step(self, action: np.ndarray, active: np.ndarray | None = None,
-             rngs: list[np.random.Generator] | None = None) -> StepResult:
-        """Advance the ``active`` environments (all when None) by one control step."""
-        action = self.check_action(action)
-        if active is None:
-            self.prev_action = self.action
-            self.action = action
-            self.step_count += 1
-        else:
-            self.prev_action = np.where(active[:, None], self.action, self.prev_action)
-            self.action = np.where(active[:, None], action, self.action)
-            self.step_count += active
-        self.ctrl[:, self.indices.actuators] = self.default_joint_pos + self.action_scale * self.action
         self._apply_pushes(active, rngs)
         self.physics.step(self.ctrl, active)
-        advanced = np.minimum(self.frame + 1, self.last_frame)
-        self.frame = advanced if active is None else np.where(active, advanced, self.frame)
         return self._evaluate(active, rngs)
 
     def _apply_pushes(self, active: np.ndarray | None, rngs) -> None:
@@ -296,46 +300,42 @@ class TrackingCore:
                                        self.push_countdown)
 
     def _evaluate(self, active: np.ndarray | None, rngs: list[np.random.Generator] | None) -> StepResult:
-        out = self._run_kernel()
-        terms, failures = out["terms"], out["failures"]
-        clip_end = self.frame >= self.last_frame
-        time_limit = self.step_count >= self.max_episode_steps
-        terminated = failures.any(axis=1)
-        truncated = (clip_end | time_limit) & ~terminated
-        self.episode_metrics.add(out["metrics"], active)
-        return StepResult(self._observation(out, rngs), terms @ self.term_weights, terminated, truncated, terms,
-                          out["metrics"], failures, clip_end, time_limit, self.active_term_columns)
+        obs, out = self._run_kernel(active)
+        layout = self.output_layout
+        flags = out[:, layout["flags"]]
+        return StepResult(
+            self._observation(obs, rngs), out[:, layout["reward"].start], flags[:, 0] > 0, flags[:, 1] > 0,
+            out[:, layout["terms"]], out[:, layout["metrics"]], flags, self.active_term_columns)
 
     # ------------------------------------------------------------------ observations
     def observe(self, rngs: list[np.random.Generator] | None = None) -> dict[str, np.ndarray]:
-        """Observations of the current state of every environment."""
-        return self._observation(self._run_kernel(), rngs)
+        """Observations of the current state of every environment (metrics are not accumulated)."""
+        return self._observation(self._run_kernel(np.zeros(self.num_envs, dtype=bool))[0], rngs)
 
-    def _observation(self, out: dict[str, np.ndarray], rngs) -> dict[str, np.ndarray]:
-        policy = out["policy"]
+    def _observation(self, obs: np.ndarray, rngs) -> dict[str, np.ndarray]:
+        policy = obs[:, self.output_layout["policy"]]
         if rngs is not None and self.config.observation_noise.enabled:
             policy = policy + np.stack([rngs[i].uniform(-1.0, 1.0, self.policy_dim) * self.obs_noise_scale
-                                        for i in range(self.num_envs)])
-        return {"policy": policy.astype(np.float32), "critic": out["critic"].astype(np.float32)}
+                                        for i in range(self.num_envs)]).astype(np.float32)
+        return {"policy": policy, "critic": obs[:, self.output_layout["critic"]]}
 
-    def _run_kernel(self) -> dict[str, np.ndarray]:
-        b = self.num_envs
-        out = {
-            "policy": np.empty((b, self.policy_dim)), "critic": np.empty((b, self.critic_dim)),
-            "terms": np.empty((b, N_TERMS)), "failures": np.empty((b, 3), dtype=np.bool_),
-            "metrics": np.empty((b, len(METRIC_COLUMNS))),
-        }
-        si = self.state_index
-        evaluate_batch(
-            self.physics.buffer, self.bank.table, self.row_start, self.last_row, self.frame, self.kernel_offsets,
-            self.action, self.prev_action, self.params_vector,
-            si.root_qpos, si.root_qvel, si.joint_qpos, si.joint_qvel, si.body_pos, si.body_quat, si.body_linvel,
-            si.body_angvel, si.contact_force, self.undesired_contact_bodies, self.foot_contact_bodies,
-            reward_terms.INTER_IN_TRACKED, self.default_joint_pos, self.soft_joint_limits, self.term_sigmas,
-            self.config.rewards.contact_force_threshold, self.termination_thresholds, self.kernel_flags,
-            out["policy"], out["critic"], out["terms"], out["failures"], out["metrics"],
-        )
-        return out
+    def _run_kernel(self, active: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+        obs = np.empty((self.num_envs, self.policy_dim + self.critic_dim), dtype=np.float32)
+        out = np.empty((self.num_envs, self.output_layout["flags"].stop))
+        evaluate_batch(self.physics.buffer, self.bank.table, self.cursor, self.kernel_offsets, self.action,
+                       self.prev_action, self.params_vector, self._all_active if active is None else active,
+                       self._iconst, self._fconst, obs, out, self.episode_metrics.sums)
+        if active is None:
+            self.episode_metrics.steps += 1
+        else:
+            self.episode_metrics.steps += active
+        return obs, out
+
+    def feedforward_action(self) -> np.ndarray:
+        """(B, 29) action whose PD target is the next reference frame's joint angles (the baseline)."""
+        rows = self.bank.table[np.minimum(self.row_start + self.frame + 1, self.last_row)]
+        q_ref = rows[:, REF_COLUMNS["joint_pos"]]
+        return np.clip((q_ref - self.default_joint_pos) / self.action_scale, -self.action_bound, self.action_bound)
 
     # ------------------------------------------------------------------ episode summaries
     def episode_summary(self, env: int, success: bool) -> dict[str, float | int | bool]:
@@ -351,9 +351,10 @@ class TrackingCore:
         self.physics.close()
 
 
-def _rpy_quat(rpy: np.ndarray) -> np.ndarray:
-    """Quaternion of intrinsic roll-pitch-yaw (applied as z * y * x)."""
-    qx = rot.axis_angle_to_quat(np.array([rpy[0], 0.0, 0.0]))
-    qy = rot.axis_angle_to_quat(np.array([0.0, rpy[1], 0.0]))
-    qz = rot.axis_angle_to_quat(np.array([0.0, 0.0, rpy[2]]))
-    return rot.quat_mul(qz, rot.quat_mul(qy, qx))
+def _rpy_quat(roll: float, pitch: float, yaw: float) -> np.ndarray:
+    """Quaternion of R = Rz(yaw) Ry(pitch) Rx(roll)."""
+    cr, sr = math.cos(0.5 * roll), math.sin(0.5 * roll)
+    cp, sp = math.cos(0.5 * pitch), math.sin(0.5 * pitch)
+    cy, sy = math.cos(0.5 * yaw), math.sin(0.5 * yaw)
+    return np.array([cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy,
+                     cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy])

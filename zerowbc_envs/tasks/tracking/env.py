@@ -9,8 +9,7 @@ import numpy as np
 
 from zerowbc_envs.tasks.tracking.config import TrackingEnvConfig
 from zerowbc_envs.tasks.tracking.core import StepResult, TrackingCore
-from zerowbc_envs.tasks.tracking.kernel import METRIC_COLUMNS
-from zerowbc_envs.tasks.tracking.terminations import FAILURE_NAMES
+from zerowbc_envs.tasks.tracking.kernel import FLAG_NAMES, METRIC_COLUMNS
 from zerowbc_envs.tasks.tracking.observations import TARGET_LAYOUT
 from zerowbc_envs.tasks.tracking.rendering import HumanViewer, OffscreenRenderer
 from zerowbc_envs.tasks.tracking.rewards import INTER_IN_TRACKED
@@ -37,17 +36,14 @@ def step_info(core: TrackingCore, result: StepResult, env: int) -> dict[str, Any
     """The per-step info of one environment (plain Python numbers)."""
     terms = result.terms[env].tolist()
     metrics = result.metric_values[env].tolist()
-    failures = result.failure_flags[env].tolist()
-    termination = dict(zip(FAILURE_NAMES, failures))
-    termination["clip_end"] = bool(result.clip_end[env])
-    termination["time_limit"] = bool(result.time_limit[env])
+    flags = (result.flags[env] > 0).tolist()
     return {
         "clip": int(core.clip[env]),
         "clip_name": core.bank.names[core.clip[env]],
         "frame": int(core.frame[env]),
         "reward_terms": {name: terms[i] for name, i in result.term_columns.items()},
         "metrics": dict(zip(METRIC_COLUMNS, metrics)),
-        "termination": termination,
+        "termination": dict(zip(FLAG_NAMES[2:], flags[2:])),
     }
 
 
@@ -159,6 +155,10 @@ class G1InteractiveTrackingEnv(gym.Env):
     def set_sampling_weights(self, weights: np.ndarray) -> None:
         """Reset-sampling weights per clip (n_clips,) or per clip and start-time bin (n_clips, n_bins)."""
         self.core.set_sampling_weights(weights)
+
+    def reference_action(self) -> np.ndarray:
+        """The reference-feedforward baseline's action: PD-track the next reference frame's joint angles."""
+        return self.core.feedforward_action()[0].astype(np.float32)
 
     @property
     def clip_names(self) -> tuple[str, ...]:

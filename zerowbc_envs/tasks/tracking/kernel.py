@@ -83,24 +83,132 @@ def _metrics(body_pos, joint_pos, joint_vel, body_vel, ref, inter, out) -> None:
     out[4] = eq / inter.shape[0]
 
 
-@jr.jit
-def evaluate_batch(
-    state, table, row_start, row_last, frame, offsets, action, prev_action, params,
-    i_root_qpos, i_root_qvel, i_joint_qpos, i_joint_qvel, i_body_pos, i_body_quat, i_body_linvel, i_body_angvel,
-    i_contact, undesired, feet, inter, default_joint_pos, soft_limits, sigmas, contact_threshold, thresholds, flags,
-    policy_out, critic_out, terms_out, fail_out, metrics_out,
-):
-    """Fill the output rows of every environment.
+# ---------------------------------------------------------------- packed constants
+# Integer header of the packed constants (positions in ``iconst``).
+H_N_CONTACT, H_N_UNDESIRED, H_N_CURRENT, H_N_SHORT, H_INC_CURRENT, H_INC_LONG, H_INC_INTER, H_TERMINATE, \
+    H_MAX_STEPS = range(9)
+N_HEADER = 9
+# Output columns after policy and critic: terms, metrics, reward, then flags as 0/1.
+FLAG_NAMES: tuple[str, ...] = ("terminated", "truncated", "clip_end", "time_limit") + term.FAILURE_NAMES
+N_F_DEFAULT, N_F_SOFT, N_F_SIGMA, N_F_WEIGHT = N_J, 2 * N_J, N_TERMS, N_TERMS
 
-    The reference rows of environment b are ``table[min(row_start[b] + frame[b] + offsets, row_last[b])]``:
-    offset 0 first (the current frame, for rewards and failures), then the command frames. ``flags`` = (n_current, n_short, include_current, include_long, include_interaction,
-    terminations_enabled); ``thresholds`` = (anchor height, anchor orientation, end-effector height).
+
+def pack_int_constants(index: StateIndex, undesired: np.ndarray, feet: np.ndarray, inter: np.ndarray,
+                       n_current: int, n_short: int, include_current: bool, include_long: bool,
+                       include_interaction: bool, terminations_enabled: bool, max_steps: int) -> np.ndarray:
+    header = [len(index.contact_force), len(undesired), n_current, n_short, include_current, include_long,
+              include_interaction, terminations_enabled, max_steps]
+    parts = [np.array(header), index.root_qpos, index.root_qvel, index.joint_qpos, index.joint_qvel,
+             index.body_pos.reshape(-1), index.body_quat.reshape(-1), index.body_linvel.reshape(-1),
+             index.body_angvel.reshape(-1), index.contact_force.reshape(-1), undesired, feet, inter]
+    return np.concatenate([np.asarray(p, dtype=np.int64).reshape(-1) for p in parts])
+
+
+def pack_float_constants(default_joint_pos: np.ndarray, soft_limits: np.ndarray, sigmas: np.ndarray,
+                         weights: np.ndarray, thresholds: np.ndarray, contact_threshold: float) -> np.ndarray:
+    return np.concatenate((default_joint_pos, soft_limits.reshape(-1), sigmas, weights, thresholds,
+                           [contact_threshold])).astype(np.float64)
+
+
+def output_layout(policy_dim: int, critic_dim: int) -> dict[str, slice]:
+    """Columns of the kernel's two outputs: observations (float32) and step values (float64)."""
+    names = [("terms", N_TERMS), ("metrics", len(METRIC_COLUMNS)), ("reward", 1), ("flags", len(FLAG_NAMES))]
+    out, start = {}, 0
+    for name, size in names:
+        out[name] = slice(start, start + size)
+        start += size
+    out["policy"] = slice(0, policy_dim)
+    out["critic"] = slice(policy_dim, policy_dim + critic_dim)
+    return out
+
+
+@jr.jit
+def prepare_step(action, bound, default_joint_pos, scale, actuator_cols, active, cursor, current, previous, ctrl):
+    """Check and apply a (B, 29) action; returns -1, or the flat index of the first non-finite value.
+
+    Nothing is modified when an entry is not finite. Otherwise, for each active environment: the
+    action is clipped to +-bound and becomes ``current`` (the old one ``previous``), the PD targets
+    default + scale * action are written to ``ctrl``, and the frame and episode step advance.
+    """
+    n_env, n_joint = action.shape
+    for b in range(n_env):
+        for j in range(n_joint):
+            if not np.isfinite(action[b, j]):
+                return b * n_joint + j
+    for b in range(n_env):
+        if not active[b]:
+            continue
+        for j in range(n_joint):
+            a = min(max(action[b, j], -bound[j]), bound[j])
+            previous[b, j] = current[b, j]
+            current[b, j] = a
+            ctrl[b, actuator_cols[j]] = default_joint_pos[j] + scale[j] * a
+        if cursor[b, 0] + cursor[b, 2] < cursor[b, 1]:
+            cursor[b, 2] += 1
+        cursor[b, 3] += 1
+    return -1
+
+
+@jr.jit
+def evaluate_batch(state, table, cursor, offsets, action, prev_action, params, active, iconst, fconst, obs_out,
+                   out, metric_sums):
+    """Observations, reward terms, reward, termination flags and metrics of every environment.
+
+    ``cursor`` (B, 4) = (first table row of the clip, last table row, frame, episode step). The
+    reference rows of environment b are ``table[min(first + frame + offsets, last)]``: offset 0 first
+    (the current frame, for rewards and failures), then the command frames. ``iconst``/``fconst``
+    are built by :func:`pack_int_constants` / :func:`pack_float_constants`; ``obs_out`` (float32: policy |
+    critic) and ``out`` (float64: terms | metrics | reward | flags) are laid out by :func:`output_layout`. ``metric_sums`` accumulates the metrics of ``active`` environments.
     """
     n_env = state.shape[0]
     n_cmd = offsets.shape[0] - 1
-    n_current, n_short = flags[0], flags[1]
-    include_current, include_long, include_interaction = flags[2] != 0, flags[3] != 0, flags[4] != 0
-    policy_dim = policy_out.shape[1]
+    n_contact, n_undesired = iconst[H_N_CONTACT], iconst[H_N_UNDESIRED]
+    n_current, n_short = iconst[H_N_CURRENT], iconst[H_N_SHORT]
+    include_current, include_long = iconst[H_INC_CURRENT] != 0, iconst[H_INC_LONG] != 0
+    include_interaction, terminate = iconst[H_INC_INTER] != 0, iconst[H_TERMINATE] != 0
+    max_steps = iconst[H_MAX_STEPS]
+    o = N_HEADER
+    i_root_qpos = iconst[o:o + 7]
+    o += 7
+    i_root_qvel = iconst[o:o + 6]
+    o += 6
+    i_joint_qpos = iconst[o:o + N_J]
+    o += N_J
+    i_joint_qvel = iconst[o:o + N_J]
+    o += N_J
+    i_body_pos = iconst[o:o + 3 * N_B]
+    o += 3 * N_B
+    i_body_quat = iconst[o:o + 4 * N_B]
+    o += 4 * N_B
+    i_body_linvel = iconst[o:o + 3 * N_B]
+    o += 3 * N_B
+    i_body_angvel = iconst[o:o + 3 * N_B]
+    o += 3 * N_B
+    i_contact = iconst[o:o + 3 * n_contact]
+    o += 3 * n_contact
+    undesired = iconst[o:o + n_undesired]
+    o += n_undesired
+    feet = iconst[o:o + 2]
+    o += 2
+    inter = iconst[o:o + 5]
+    f = 0
+    default_joint_pos = fconst[f:f + N_J]
+    f += N_J
+    soft_limits = fconst[f:f + 2 * N_J].reshape(N_J, 2)
+    f += 2 * N_J
+    sigmas = fconst[f:f + N_TERMS]
+    f += N_TERMS
+    weights = fconst[f:f + N_TERMS]
+    f += N_TERMS
+    thresholds = fconst[f:f + 3]
+    contact_threshold = fconst[f + 3]
+
+    policy_dim = obs.PROPRIO_DIM + n_cmd * obs.TARGET_DIM
+    critic_dim = policy_dim + obs.CRITIC_EXTRA_DIM
+    c_terms = 0
+    c_metrics = c_terms + N_TERMS
+    c_reward = c_metrics + 5
+    c_flags = c_reward + 1
     command_dim = n_cmd * obs.TARGET_DIM
     root_qpos = np.empty(7)
     root_qvel = np.empty(6)
@@ -110,9 +218,11 @@ def evaluate_batch(
     body_quat = np.empty((N_B, 4))
     body_vel = np.empty((N_B, 3))
     body_ang = np.empty((N_B, 3))
-    contact = np.empty(i_contact.shape)
+    contact = np.empty((n_contact, 3))
     ang_w = np.empty(3)
     lin_b = np.empty(3)
+    anchor_rel = np.empty(18 * N_B)  # robot pos (3N), robot ori (6N), reference pos (3N), reference ori (6N)
+    scratch = np.empty(16)
     for b in range(n_env):
         s = state[b]
         _gather(s, i_root_qpos, root_qpos)
@@ -125,51 +235,67 @@ def evaluate_batch(
         _gather(s, i_body_angvel, body_ang)
         _gather(s, i_contact, contact)
         root_pos, root_quat = root_qpos[0:3], root_qpos[3:7]
-        ref = table[min(row_start[b] + frame[b], row_last[b])]
+        first, last, frame, step = cursor[b, 0], cursor[b, 1], cursor[b, 2], cursor[b, 3]
+        ref = table[min(first + frame, last)]
         yaw = jr.yaw_of(root_quat)
-        policy = policy_out[b]
+        row = out[b]
+        policy = obs_out[b, 0:policy_dim]
         for k in range(n_cmd):
             target = policy[k * obs.TARGET_DIM:(k + 1) * obs.TARGET_DIM]
             zeroed = (k < n_current and not include_current) or (k >= n_current + n_short and not include_long)
             if zeroed:
                 target[:] = 0.0
             else:
-                row = table[min(row_start[b] + frame[b] + offsets[1 + k], row_last[b])]
-                obs.write_target(row, root_pos, yaw, include_interaction, target)
+                obs.write_target(table[min(first + frame + offsets[1 + k], last)], root_pos, yaw,
+                                 include_interaction, target, scratch)
         obs.write_proprioception(root_quat, ref[REF_COLUMNS_ROOT_QUAT:REF_COLUMNS_ROOT_QUAT + 4], root_qvel[3:6],
-                                 joint_pos, default_joint_pos, joint_vel, action[b], policy[command_dim:])
-        critic = critic_out[b]
+                                 joint_pos, default_joint_pos, joint_vel, action[b], policy[command_dim:], scratch)
+
+        obs.write_bodies_in_anchor(body_pos, body_quat, rew.ANCHOR, anchor_rel[0:3 * N_B],
+                                   anchor_rel[3 * N_B:9 * N_B], scratch)
+        ref_pos, ref_quat = obs.reference_body_arrays(ref)
+        obs.write_bodies_in_anchor(ref_pos, ref_quat, rew.ANCHOR, anchor_rel[9 * N_B:12 * N_B],
+                                   anchor_rel[12 * N_B:18 * N_B], scratch)
+        critic = obs_out[b, policy_dim:policy_dim + critic_dim]
         critic[:policy_dim] = policy
         extra = critic[policy_dim:]
         jr.rotate(root_quat, root_qvel[0:3], lin_b, True)
         extra[0:3] = lin_b
         extra[3] = root_pos[2]
-        o = 4
-        obs.write_bodies_in_anchor(body_pos, body_quat, rew.ANCHOR, extra[o:o + 3 * N_B],
-                                   extra[o + 3 * N_B:o + 9 * N_B])
-        o += 9 * N_B
-        ref_pos, ref_quat = obs.reference_body_arrays(ref)
-        obs.write_bodies_in_anchor(ref_pos, ref_quat, rew.ANCHOR, extra[o:o + 3 * N_B],
-                                   extra[o + 3 * N_B:o + 9 * N_B])
-        o += 9 * N_B
-        for f in range(feet.shape[0]):
-            extra[o + 3 * f:o + 3 * f + 3] = contact[feet[f]]
-        o += 3 * feet.shape[0]
-        extra[o:o + params.shape[1]] = params[b]
+        extra[4:4 + 18 * N_B] = anchor_rel
+        e = 4 + 18 * N_B
+        for foot in range(2):
+            extra[e + 3 * foot:e + 3 * foot + 3] = contact[feet[foot]]
+        e += 6
+        extra[e:e + params.shape[1]] = params[b]
 
         jr.rotate(root_quat, root_qvel[3:6], ang_w, False)
-        terms = terms_out[b]
+        terms = row[c_terms:c_terms + N_TERMS]
         rew.interaction_terms(body_pos, body_vel, ang_w, joint_pos, joint_vel, ref, sigmas, terms)
-        rew.general_terms(body_pos, body_quat, body_vel, body_ang,
-                          extra[4:4 + 3 * N_B], extra[4 + 3 * N_B:4 + 9 * N_B],
-                          extra[4 + 9 * N_B:4 + 12 * N_B], extra[4 + 12 * N_B:4 + 18 * N_B], ref, sigmas, terms)
+        rew.general_terms(body_pos, body_quat, body_vel, body_ang, anchor_rel[0:3 * N_B],
+                          anchor_rel[3 * N_B:9 * N_B], anchor_rel[9 * N_B:12 * N_B], anchor_rel[12 * N_B:18 * N_B],
+                          ref, sigmas, terms, scratch)
         terms[14] = rew.action_rate(action[b], prev_action[b])
         terms[15] = rew.joint_limit(joint_pos, soft_limits)
         terms[16] = rew.undesired_contacts(contact, undesired, contact_threshold)
+        reward = 0.0
+        for t in range(N_TERMS):
+            reward += weights[t] * terms[t]
+        row[c_reward] = reward
 
-        enabled = flags[5] != 0
-        fail_out[b, 0] = enabled and term.anchor_height_error(body_pos, ref) > thresholds[0]
-        fail_out[b, 1] = enabled and term.anchor_orientation_error(body_quat, ref) > thresholds[1]
-        fail_out[b, 2] = enabled and term.end_effector_height_error(body_pos, ref) > thresholds[2]
-        _metrics(body_pos, joint_pos, joint_vel, body_vel, ref, inter, metrics_out[b])
+        fail_h = terminate and term.anchor_height_error(body_pos, ref) > thresholds[0]
+        fail_o = terminate and term.anchor_orientation_error(body_quat, ref) > thresholds[1]
+        fail_e = terminate and term.end_effector_height_error(body_pos, ref) > thresholds[2]
+        terminated = fail_h or fail_o or fail_e
+        clip_end = first + frame >= last
+        time_limit = step >= max_steps
+        flags = row[c_flags:c_flags + 7]
+        flags[0] = terminated
+        flags[1] = (clip_end or time_limit) and not terminated
+        flags[2], flags[3], flags[4], flags[5], flags[6] = clip_end, time_limit, fail_h, fail_o, fail_e
 
+        metrics = row[c_metrics:c_metrics + 5]
+        _metrics(body_pos, joint_pos, joint_vel, body_vel, ref, inter, metrics)
+        if active[b]:
+            for m in range(5):
+                metric_sums[b, m] += metrics[m]

@@ -98,8 +98,11 @@ _T_RO = TARGET_LAYOUT["root_ori_ref_6d"].start
 
 @jr.jit
 def write_target(ref: np.ndarray, root_pos: np.ndarray, yaw: float, include_interaction: bool,
-                 out: np.ndarray) -> None:
-    """One 98-d target from a reference row, in the heading frame (yaw) of a robot at root_pos."""
+                 out: np.ndarray, scratch: np.ndarray) -> None:
+    """One 98-d target from a reference row, in the heading frame (yaw) of a robot at root_pos.
+
+    ``scratch`` is a work array of at least 8 floats (avoids allocations in the step kernel).
+    """
     for j in range(N_JOINTS):
         out[j] = ref[_R_JP + j]
         out[N_JOINTS + j] = ref[_R_JV + j]
@@ -123,9 +126,8 @@ def write_target(ref: np.ndarray, root_pos: np.ndarray, yaw: float, include_inte
         for i in range(G_INTER_DIM):
             out[_T_GI + i] = 0.0
     out[_T_RH] = ref[_R_RP + 2]
-    heading = np.empty(4)
+    heading, q = scratch[0:4], scratch[4:8]
     heading[0], heading[1], heading[2], heading[3] = math.cos(-0.5 * yaw), 0.0, 0.0, math.sin(-0.5 * yaw)
-    q = np.empty(4)
     jr.quat_mul(heading, ref[_R_RQ:_R_RQ + 4], q)
     jr.to_6d(q, out[_T_RO:_T_RO + 6])
 
@@ -133,9 +135,9 @@ def write_target(ref: np.ndarray, root_pos: np.ndarray, yaw: float, include_inte
 @jr.jit
 def write_proprioception(root_quat: np.ndarray, root_quat_ref: np.ndarray, ang_vel_b: np.ndarray,
                          joint_pos: np.ndarray, default_joint_pos: np.ndarray, joint_vel: np.ndarray,
-                         last_action: np.ndarray, out: np.ndarray) -> None:
+                         last_action: np.ndarray, out: np.ndarray, scratch: np.ndarray) -> None:
     """The 96 proprioceptive values in PROPRIO_LAYOUT order."""
-    q = np.empty(4)
+    q = scratch[0:4]
     jr.quat_conj_mul(root_quat, root_quat_ref, q)
     jr.to_6d(q, out[0:6])
     for i in range(3):
@@ -148,12 +150,10 @@ def write_proprioception(root_quat: np.ndarray, root_quat_ref: np.ndarray, ang_v
 
 @jr.jit
 def write_bodies_in_anchor(body_pos: np.ndarray, body_quat: np.ndarray, anchor: int,
-                           pos_out: np.ndarray, ori_out: np.ndarray) -> None:
+                           pos_out: np.ndarray, ori_out: np.ndarray, scratch: np.ndarray) -> None:
     """Body positions (N, 3) and orientations (6-D) relative to body ``anchor``, flattened."""
     qa = body_quat[anchor]
-    d = np.empty(3)
-    p = np.empty(3)
-    q = np.empty(4)
+    d, p, q = scratch[0:3], scratch[3:6], scratch[6:10]
     for n in range(body_pos.shape[0]):
         for i in range(3):
             d[i] = body_pos[n, i] - body_pos[anchor, i]

@@ -86,8 +86,11 @@ def interaction_terms(body_pos: np.ndarray, body_vel: np.ndarray, root_ang_vel_w
 @jr.jit
 def general_terms(body_pos: np.ndarray, body_quat: np.ndarray, body_vel: np.ndarray, body_ang_vel: np.ndarray,
                   body_pos_b: np.ndarray, body_ori_b: np.ndarray, ref_pos_b: np.ndarray, ref_ori_b: np.ndarray,
-                  ref: np.ndarray, sigma: np.ndarray, out: np.ndarray) -> None:
-    """The field's standard tracking terms, written to out[8:14]; ``*_b`` are anchor-relative (flattened)."""
+                  ref: np.ndarray, sigma: np.ndarray, out: np.ndarray, scratch: np.ndarray) -> None:
+    """The field's standard tracking terms, written to out[8:14]; ``*_b`` are anchor-relative (flattened).
+
+    ``scratch`` is a work array of at least 8 floats.
+    """
     out[8] = exp_kernel(sq_dist(body_pos[ANCHOR], ref, _R_BP + 3 * ANCHOR), sigma[8])
     qa_ref = ref[_R_BQ + 4 * ANCHOR:_R_BQ + 4 * ANCHOR + 4]
     out[9] = exp_kernel(jr.angle_between(body_quat[ANCHOR], qa_ref) ** 2, sigma[9])
@@ -95,8 +98,7 @@ def general_terms(body_pos: np.ndarray, body_quat: np.ndarray, body_vel: np.ndar
     e_ori = 0.0
     e_vel = 0.0
     e_ang = 0.0
-    q = np.empty(4)
-    q_ref = np.empty(4)
+    q, q_ref = scratch[0:4], scratch[4:8]
     for n in range(N_BODIES):
         e_pos += (body_pos_b[3 * n] - ref_pos_b[3 * n]) ** 2 + (body_pos_b[3 * n + 1] - ref_pos_b[3 * n + 1]) ** 2 \
             + (body_pos_b[3 * n + 2] - ref_pos_b[3 * n + 2]) ** 2

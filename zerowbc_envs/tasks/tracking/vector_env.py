@@ -115,6 +115,10 @@ class G1InteractiveTrackingVectorEnv(VectorEnv):
         """Reset-sampling weights per clip (n_clips,) or per clip and start bin (n_clips, n_bins)."""
         self.core.set_sampling_weights(weights)
 
+    def reference_action(self) -> np.ndarray:
+        """(num_envs, 29) reference-feedforward baseline actions (PD-track the next reference frame)."""
+        return self.core.feedforward_action().astype(np.float32)
+
     @property
     def clip_names(self) -> tuple[str, ...]:
         return self.core.bank.names

@@ -1,0 +1,353 @@
+"""Readers and writers for the G1 motion formats of the field, each read into a :class:`MotionClip`.
+
+=====================  ======================================================================
+format                 layout
+=====================  ======================================================================
+ZeroWBC ``.npz``       :mod:`zerowbc_envs.motion.clip` (has a ``format_version`` key)
+BeyondMimic / mjlab    ``.npz``: ``fps``, ``joint_pos (T,29)``, ``joint_vel``, ``body_pos_w (T,Nb,3)``,
+                       ``body_quat_w (T,Nb,4)`` wxyz, ``body_lin_vel_w``, ``body_ang_vel_w``; bodies
+                       unnamed in the simulator's order with the root (pelvis) first; optional
+                       ``joint_names`` / ``body_names``
+Unitree CSV            ``.csv``, no header, one row per frame (30 fps unless told): root xyz,
+                       root quaternion **xyzw**, 29 joint angles in Unitree's order
+GMR pickle             ``.pkl``: dict with ``fps``, ``root_pos (T,3)``, ``root_rot (T,4)`` xyzw,
+                       ``dof_pos (T,29)``, ``local_body_pos (T,Nb,3)`` (pelvis frame, may be None),
+                       ``link_body_list`` (Nb names, may be None)
+=====================  ======================================================================
+
+Readers take only joint angles and the root trajectory from a file and rebuild
+everything else with :func:`clip_from_joint_angles`, so body quantities always
+come from this project's G1 and no other simulator's body order can leak in.
+Stored velocities are recomputed the same way. Errors are
+:class:`MotionFormatError` naming the file, the field (or CSV row and column) and
+the expected shape. Writers produce files in the real layouts (the tests use
+them) and write atomically. GMR pickles are read with an unpickler that only
+builds numpy arrays, so a pickle cannot run code.
+"""
+
+from __future__ import annotations
+
+import io
+import os
+import pickle
+import tempfile
+import zipfile
+from collections.abc import Callable, Mapping
+from pathlib import Path
+from typing import Any, BinaryIO
+
+import mujoco
+import numpy as np
+
+from zerowbc_envs.motion.clip import N_JOINTS, MotionClip, MotionFormatError, reorder_joints
+from zerowbc_envs.motion.kinematics import (
+    QUAT_NORM_TOL,
+    body_ids,
+    check_unit_quats,
+    clip_body_states,
+    clip_from_joint_angles,
+    default_model,
+)
+from zerowbc_envs.robots.g1 import ROOT_BODY
+from zerowbc_envs.robots.g1_data import JOINT_NAMES, LEGACY_JOINT_NAMES
+from zerowbc_envs.utils.rotations import quat_rotate_inverse, quat_wxyz_to_xyzw, quat_xyzw_to_wxyz
+
+SUPPORTED_SUFFIXES: tuple[str, ...] = (".npz", ".csv", ".pkl", ".pickle")
+UNITREE_CSV_FPS = 30.0
+# Column names of a Unitree CSV row (the file itself has no header).
+CSV_COLUMNS: tuple[str, ...] = (
+    "root_x", "root_y", "root_z", "root_qx", "root_qy", "root_qz", "root_qw", *JOINT_NAMES,
+)
+_CSV_ROOT_POS = slice(0, 3)
+_CSV_ROOT_QUAT_XYZW = slice(3, 7)
+_CSV_JOINTS = slice(7, 7 + N_JOINTS)
+_CSV_LAYOUT = "root xyz, root quaternion xyzw, 29 joint angles"
+_BEYONDMIMIC_REQUIRED = ("fps", "joint_pos", "body_pos_w", "body_quat_w")
+_GMR_REQUIRED = ("fps", "root_pos", "root_rot", "dof_pos")
+
+
+# ---------------------------------------------------------------------------- checks
+def _fail(path: Path, message: str) -> MotionFormatError:
+    return MotionFormatError(f"{path}: {message}")
+
+
+def _shape_text(spec: tuple[int | str, ...]) -> str:
+    return "(" + ", ".join(str(d) for d in spec) + ("," if len(spec) == 1 else "") + ")"
+
+
+def _shaped(value: Any, spec: tuple[int | str, ...], path: Path, key: str, dims: dict[str, int]) -> np.ndarray:
+    """``value`` as a finite float array of shape ``spec``; named dims ("T") must agree across fields."""
+    try:
+        array = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError) as error:
+        raise _fail(path, f"field {key!r} is not numeric ({error}); expected shape {_shape_text(spec)}") from None
+    bound = tuple(dims.get(d, d) if isinstance(d, str) else d for d in spec)
+    if array.ndim != len(spec) or any(isinstance(d, int) and d != n for d, n in zip(bound, array.shape, strict=True)):
+        raise _fail(path, f"field {key!r} has shape {array.shape}, expected {_shape_text(spec)}"
+                          + (f" = {_shape_text(bound)}" if bound != spec else ""))
+    for d, n in zip(spec, array.shape, strict=True):
+        if isinstance(d, str):
+            dims.setdefault(d, n)
+    if not np.all(np.isfinite(array)):
+        bad = tuple(int(i) for i in np.argwhere(~np.isfinite(array))[0])
+        raise _fail(path, f"field {key!r} has a non-finite value (NaN or inf) at index {bad}")
+    return array
+
+
+def _require(arrays: Mapping[str, Any], keys: tuple[str, ...], path: Path, what: str) -> None:
+    missing = [key for key in keys if key not in arrays]
+    if missing:
+        raise _fail(path, f"missing fields {missing} of a {what} file (found {sorted(arrays)})")
+
+
+def _fps(value: Any, path: Path, key: str = "fps") -> float:
+    array = np.asarray(value).reshape(-1)
+    if array.size != 1 or not np.issubdtype(array.dtype, np.number):
+        raise _fail(path, f"field {key!r} must be one number (shape () or (1,)), got {np.asarray(value)!r}")
+    fps = float(array[0])
+    if not np.isfinite(fps) or fps <= 0:
+        raise _fail(path, f"field {key!r} must be a positive frame rate, got {fps}")
+    return fps
+
+
+def _frames(dims: dict[str, int], path: Path) -> None:
+    if dims.get("T", 0) < 2:
+        raise _fail(path, f"a clip needs at least 2 frames, found T={dims.get('T', 0)}")
+
+
+def canonical_joint_names(names: Any) -> list[str]:
+    """Joint names as str, with the old G1 names (``left_elbow_pitch_joint`` ...) mapped to current ones."""
+    return [LEGACY_JOINT_NAMES.get(str(name), str(name)) for name in np.asarray(names).reshape(-1)]
+
+
+def _build(path: Path, fmt: str, fps: float, joint_pos: np.ndarray, root_pos: np.ndarray,
+           root_quat: np.ndarray) -> MotionClip:
+    # Named by the full path while it is checked, so any error names the file; then by its stem.
+    clip = clip_from_joint_angles(fps, joint_pos, root_pos, root_quat, name=str(path), source=f"{fmt}:{path}")
+    clip.name = path.stem
+    return clip
+
+
+# ---------------------------------------------------------------------------- io helpers
+def _atomic_write(path: Path, write: Callable[[BinaryIO], None]) -> Path:
+    """Write through a temporary file in the same folder, then rename (no half-written files)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=f"{path.suffix}.tmp")
+    try:
+        with os.fdopen(fd, "wb") as handle:
+            write(handle)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+    return path
+
+
+def _read_npz(path: Path) -> dict[str, np.ndarray]:
+    try:
+        data = np.load(path, allow_pickle=False)
+        if not isinstance(data, np.lib.npyio.NpzFile):
+            raise ValueError("a single .npy array, not an .npz archive of named arrays")
+        with data:
+            return {key: data[key] for key in data.files}
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile) as error:
+        raise _fail(path, f"not a readable .npz motion file ({error})") from None
+
+
+def _existing(path: str | os.PathLike) -> Path:
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"motion file not found: {path}")
+    return path
+
+
+def robot_body_names(model: mujoco.MjModel) -> tuple[str, ...]:
+    """Every body of the robot tree in MuJoCo's (depth-first) order, the pelvis first."""
+    root = int(body_ids(model, (ROOT_BODY,))[0])
+    return tuple(model.body(i).name for i in range(model.nbody) if model.body_rootid[i] == root)
+
+
+# ---------------------------------------------------------------------------- BeyondMimic / mjlab
+def load_beyondmimic_npz(path: str | os.PathLike) -> MotionClip:
+    """A BeyondMimic / mjlab motion ``.npz``; the root is ``body_names``' pelvis, or body 0."""
+    path = _existing(path)
+    return _beyondmimic_from_arrays(_read_npz(path), path)
+
+
+def _beyondmimic_from_arrays(arrays: dict[str, np.ndarray], path: Path) -> MotionClip:
+    _require(arrays, _BEYONDMIMIC_REQUIRED, path, "BeyondMimic/mjlab .npz")
+    fps = _fps(arrays["fps"], path)
+    dims: dict[str, int] = {}
+    joint_names = canonical_joint_names(arrays["joint_names"]) if "joint_names" in arrays else None
+    joint_pos = _shaped(arrays["joint_pos"], ("T", N_JOINTS if joint_names is None else len(joint_names)),
+                        path, "joint_pos", dims)
+    _frames(dims, path)
+    body_pos = _shaped(arrays["body_pos_w"], ("T", "Nb", 3), path, "body_pos_w", dims)
+    body_quat = _shaped(arrays["body_quat_w"], ("T", "Nb", 4), path, "body_quat_w", dims)
+    check_unit_quats(body_quat, "body_quat_w", str(path))
+    if joint_names is not None:
+        try:
+            joint_pos = reorder_joints(joint_pos, joint_names)
+        except MotionFormatError as error:
+            raise _fail(path, f"field 'joint_names': {error}") from None
+    root = 0
+    if "body_names" in arrays:
+        names = [str(n) for n in np.asarray(arrays["body_names"]).reshape(-1)]
+        if len(names) != dims["Nb"] or ROOT_BODY not in names:
+            raise _fail(path, f"field 'body_names' must name the {dims['Nb']} bodies of 'body_pos_w' "
+                              f"including {ROOT_BODY!r}, got {names}")
+        root = names.index(ROOT_BODY)
+    return _build(path, "beyondmimic", fps, joint_pos, body_pos[:, root], body_quat[:, root])
+
+
+def save_beyondmimic_npz(clip: MotionClip, path: str | os.PathLike, *, with_names: bool = False,
+                         model: mujoco.MjModel | None = None) -> Path:
+    """Write ``clip`` as mjlab's ``csv_to_npz`` does: float32 arrays for every robot body in
+    MuJoCo order (pelvis first), ``fps`` as a 1-element array; names only ``with_names``."""
+    path = Path(path)
+    model = default_model() if model is None else model
+    names = robot_body_names(model)
+    bodies = clip_body_states(clip, names, model)
+    arrays = {
+        "fps": np.array([clip.fps]),
+        "joint_pos": clip.joint_pos, "joint_vel": clip.joint_vel,
+        "body_pos_w": bodies.pos_w, "body_quat_w": bodies.quat_w,
+        "body_lin_vel_w": bodies.lin_vel_w, "body_ang_vel_w": bodies.ang_vel_w,
+    }
+    arrays = {key: value.astype(np.float32) for key, value in arrays.items()}
+    if with_names:
+        arrays.update(joint_names=np.array(clip.joint_names), body_names=np.array(names))
+    return _atomic_write(path, lambda handle: np.savez(handle, **arrays))
+
+
+# ---------------------------------------------------------------------------- Unitree CSV
+def load_unitree_csv(path: str | os.PathLike, fps: float = UNITREE_CSV_FPS) -> MotionClip:
+    """A Unitree-style (LAFAN1 retargeted) CSV: 36 comma-separated numbers a row, no header."""
+    path = _existing(path)
+    fps = _fps(fps, path, "fps argument")
+    try:
+        lines = path.read_text(encoding="utf-8").splitlines()
+    except UnicodeDecodeError as error:
+        raise _fail(path, f"not a text CSV file ({error})") from None
+    rows: list[list[float]] = []
+    for line_number, line in enumerate(lines, start=1):
+        if not line.strip():
+            continue
+        cells = line.strip().split(",")
+        if len(cells) != len(CSV_COLUMNS):
+            raise _fail(path, f"row {line_number} has {len(cells)} columns, expected {len(CSV_COLUMNS)} "
+                              f"({_CSV_LAYOUT})")
+        rows.append([_csv_number(cell, path, line_number, column) for column, cell in enumerate(cells)])
+    if len(rows) < 2:
+        raise _fail(path, f"a clip needs at least 2 rows (frames), found {len(rows)}")
+    table = np.array(rows)
+    if not np.all(np.isfinite(table)):
+        row, column = np.argwhere(~np.isfinite(table))[0]
+        raise _fail(path, f"row {row + 1} column {column + 1} ({CSV_COLUMNS[column]!r}) is {table[row, column]}")
+    quat_xyzw = table[:, _CSV_ROOT_QUAT_XYZW]
+    off = np.abs(np.linalg.norm(quat_xyzw, axis=-1) - 1.0)
+    if np.any(off > QUAT_NORM_TOL):
+        row = int(np.argmax(off > QUAT_NORM_TOL))
+        raise _fail(path, f"row {row + 1} columns 4-7 (root_qx, root_qy, root_qz, root_qw) hold a quaternion of "
+                          f"norm {np.linalg.norm(quat_xyzw[row]):.6f}; expected a unit quaternion in xyzw order")
+    return _build(path, "unitree_csv", fps, table[:, _CSV_JOINTS], table[:, _CSV_ROOT_POS],
+                  quat_xyzw_to_wxyz(quat_xyzw))
+
+
+def _csv_number(cell: str, path: Path, line_number: int, column: int) -> float:
+    try:
+        return float(cell)
+    except ValueError:
+        raise _fail(path, f"row {line_number} column {column + 1} ({CSV_COLUMNS[column]!r}) is {cell.strip()!r}, "
+                          f"expected a number ({_CSV_LAYOUT}; no header)") from None
+
+
+def save_unitree_csv(clip: MotionClip, path: str | os.PathLike) -> Path:
+    """Write ``clip`` as a Unitree CSV (no header; the frame rate is not stored)."""
+    table = np.concatenate((clip.root_pos, quat_wxyz_to_xyzw(clip.root_quat), clip.joint_pos), axis=-1)
+    text = io.StringIO()
+    np.savetxt(text, table, delimiter=",", fmt="%.10g")
+    return _atomic_write(Path(path), lambda handle: handle.write(text.getvalue().encode("utf-8")))
+
+
+# ---------------------------------------------------------------------------- GMR pickle
+class _ArrayUnpickler(pickle.Unpickler):
+    """Builds only numpy arrays, dtypes and scalars (files from numpy 1.x name ``numpy.core``;
+    protocol-2 pickles spell array bytes with ``_codecs.encode``)."""
+
+    _ALLOWED = {
+        ("numpy._core.multiarray", "_reconstruct"), ("numpy._core.multiarray", "scalar"),
+        ("numpy._core.numeric", "_frombuffer"), ("numpy", "ndarray"), ("numpy", "dtype"),
+        ("_codecs", "encode"),
+    }
+
+    def find_class(self, module: str, name: str) -> Any:
+        module = module.replace("numpy.core", "numpy._core", 1) if module.startswith("numpy.core") else module
+        if (module, name) not in self._ALLOWED:
+            raise pickle.UnpicklingError(f"refusing to load {module}.{name} (only numpy arrays are allowed)")
+        return super().find_class(module, name)
+
+
+def load_gmr_pickle(path: str | os.PathLike) -> MotionClip:
+    """A GMR (General Motion Retargeting) ``.pkl`` for the 29-DoF G1."""
+    path = _existing(path)
+    try:
+        with open(path, "rb") as handle:
+            data = _ArrayUnpickler(handle).load()
+    except (pickle.UnpicklingError, EOFError, AttributeError, ImportError, IndexError, TypeError, ValueError) as error:
+        raise _fail(path, f"not a readable GMR pickle ({error})") from None
+    if not isinstance(data, dict):
+        raise _fail(path, f"a GMR pickle holds a dict, found {type(data).__name__}")
+    _require(data, _GMR_REQUIRED, path, "GMR .pkl")
+    fps = _fps(data["fps"], path)
+    dims: dict[str, int] = {}
+    dof_pos = _shaped(data["dof_pos"], ("T", N_JOINTS), path, "dof_pos", dims)
+    _frames(dims, path)
+    root_pos = _shaped(data["root_pos"], ("T", 3), path, "root_pos", dims)
+    root_rot = _shaped(data["root_rot"], ("T", 4), path, "root_rot", dims)
+    check_unit_quats(root_rot, "root_rot", str(path))
+    if data.get("local_body_pos") is not None:
+        names = data.get("link_body_list")
+        bodies: int | str = "Nb" if names is None else len(names)
+        _shaped(data["local_body_pos"], ("T", bodies, 3), path, "local_body_pos", dims)
+    return _build(path, "gmr", fps, dof_pos, root_pos, quat_xyzw_to_wxyz(root_rot))
+
+
+def save_gmr_pickle(clip: MotionClip, path: str | os.PathLike, *, model: mujoco.MjModel | None = None) -> Path:
+    """Write ``clip`` as GMR does, with every robot body's position in the pelvis frame."""
+    model = default_model() if model is None else model
+    names = robot_body_names(model)
+    bodies = clip_body_states(clip, names, model)
+    local = quat_rotate_inverse(clip.root_quat[:, None], bodies.pos_w - clip.root_pos[:, None])
+    data = {
+        "fps": clip.fps, "root_pos": clip.root_pos.copy(), "root_rot": quat_wxyz_to_xyzw(clip.root_quat),
+        "dof_pos": clip.joint_pos.copy(), "local_body_pos": local, "link_body_list": list(names),
+    }
+    return _atomic_write(Path(path), lambda handle: pickle.dump(data, handle))
+
+
+# ---------------------------------------------------------------------------- dispatch
+def load_motion(path: str | os.PathLike, fps: float | None = None) -> MotionClip:
+    """Read any supported motion file into a clip, choosing the reader by content and suffix.
+
+    ``.npz`` with a ``format_version`` key: :meth:`MotionClip.load`; other ``.npz``:
+    BeyondMimic/mjlab; ``.csv``: Unitree (``fps`` is its frame rate, default 30);
+    ``.pkl`` / ``.pickle``: GMR. Formats that store their frame rate are read at it;
+    an ``fps`` that disagrees raises (use :func:`~zerowbc_envs.motion.resample.resample`
+    to change the rate).
+    """
+    path = _existing(path)
+    suffix = path.suffix.lower()
+    if suffix == ".csv":
+        return load_unitree_csv(path, UNITREE_CSV_FPS if fps is None else fps)
+    if suffix == ".npz":
+        arrays = _read_npz(path)
+        clip = MotionClip.load(path) if "format_version" in arrays else _beyondmimic_from_arrays(arrays, path)
+    elif suffix in (".pkl", ".pickle"):
+        clip = load_gmr_pickle(path)
+    else:
+        raise _fail(path, f"unknown motion file type {path.suffix!r}; supported: {list(SUPPORTED_SUFFIXES)}")
+    if fps is not None and abs(float(fps) - clip.fps) > 1e-9:
+        raise _fail(path, f"file 'fps' is {clip.fps}, but fps={fps} was asked; resample() changes the rate")
+    return clip
