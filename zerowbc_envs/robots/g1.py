@@ -170,19 +170,22 @@ def build_g1_spec(mjcf_path: str | os.PathLike | None = None) -> mujoco.MjSpec:
     MJCF); its 29 joint names must be Unitree's current ones (old names such as
     ``left_elbow_pitch_joint`` are rejected with the name to use).
     """
-    if mjcf_path is None:
-        spec = mujoco.MjSpec()
-        spec.modelname = "zerowbc_g1"
-        spec.compiler.degree = False  # the tables are in radians
-        _add_links(spec)
-        _add_geoms(spec)
-    else:
-        spec = load_external_g1(mjcf_path)
+    spec = build_bare_g1_spec() if mjcf_path is None else load_external_g1(mjcf_path)
     _configure_options(spec)
     _add_actuators(spec)
     _add_sites_and_sensors(spec)
     _add_camera(spec)
     _add_floor_and_light(spec)
+    return spec
+
+
+def build_bare_g1_spec() -> mujoco.MjSpec:
+    """Only the robot (links, joints, inertias, geoms), without actuators, sensors, cameras or floor."""
+    spec = mujoco.MjSpec()
+    spec.modelname = "zerowbc_g1"
+    spec.compiler.degree = False  # the tables are in radians
+    _add_links(spec)
+    _add_geoms(spec)
     return spec
 
 

@@ -43,7 +43,8 @@ class G1InteractiveTrackingVectorEnv(VectorEnv):
         if num_envs < 1:
             raise ValueError(f"num_envs must be >= 1, got {num_envs}")
         config = config or TrackingEnvConfig()
-        if max_episode_steps is not None:
+        if max_episode_steps is not None and max_episode_steps < config.max_episode_steps:
+            # As gym.make's TimeLimit on top of the single env: the shorter limit wins.
             config = dataclasses.replace(config, episode_length_s=max_episode_steps * config.control_dt)
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"the vector env renders only 'rgb_array' (sub-env 0), got {render_mode!r}")

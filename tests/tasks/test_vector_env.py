@@ -1,0 +1,95 @@
+"""The native vector environment gives the transitions of N single environments with the same seeds."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from support.tracking import standing_clip, turning_clip
+
+import zerowbc_envs
+from zerowbc_envs.tasks.tracking.config import (
+    DomainRandomizationConfig,
+    ObservationNoiseConfig,
+    TrackingEnvConfig,
+)
+from zerowbc_envs.tasks.tracking.vector_env import G1InteractiveTrackingVectorEnv
+
+NOISY = dataclasses.replace(
+    TrackingEnvConfig(episode_length_s=0.6),
+    domain_randomization=DomainRandomizationConfig(enabled=True, push_interval_s=(0.1, 0.3)),
+    observation_noise=ObservationNoiseConfig(enabled=True),
+)
+
+
+@pytest.fixture(scope="module")
+def clips():
+    return [turning_clip(), standing_clip()]
+
+
+def test_vector_env_equals_single_envs_with_autoreset(clips):
+    n = 3
+    native = gym.make_vec(zerowbc_envs.TRACKING_ENV_ID, num_envs=n, vectorization_mode="vector_entry_point",
+                          config=NOISY, motions=clips)
+    reference = gym.make_vec(zerowbc_envs.TRACKING_ENV_ID, num_envs=n, vectorization_mode="sync",
+                             config=NOISY, motions=clips)
+    assert isinstance(native.unwrapped, G1InteractiveTrackingVectorEnv)
+    obs_a, info_a = native.reset(seed=11)
+    obs_b, info_b = reference.reset(seed=11)
+    for key in ("policy", "critic"):
+        np.testing.assert_array_equal(obs_a[key], obs_b[key])
+    rng = np.random.default_rng(0)
+    episodes_done = 0
+    for _ in range(70):  # 30-step time limit: several autoresets per sub-environment
+        actions = rng.normal(0.0, 1.0, (n, 29)).astype(np.float32)
+        obs_a, rew_a, term_a, trunc_a, info_a = native.step(actions)
+        obs_b, rew_b, term_b, trunc_b, info_b = reference.step(actions)
+        for key in ("policy", "critic"):
+            np.testing.assert_array_equal(obs_a[key], obs_b[key])
+        np.testing.assert_array_equal(rew_a, rew_b)
+        np.testing.assert_array_equal(term_a, term_b)
+        np.testing.assert_array_equal(trunc_a, trunc_b)
+        done = term_a | trunc_a
+        if done.any():
+            episodes_done += done.sum()
+            for key in ("mpjpe", "length", "clip", "success"):
+                np.testing.assert_array_equal(info_a["motion_episode"][key][done],
+                                              info_b["motion_episode"][key][done])
+            np.testing.assert_array_equal(info_a["_motion_episode"], done)
+    assert episodes_done >= 4
+    native.close()
+    reference.close()
+
+
+def test_vector_info_layout_and_reset_mask(clips):
+    env = G1InteractiveTrackingVectorEnv(4, TrackingEnvConfig(), motions=clips)
+    obs, info = env.reset(seed=0)
+    assert obs["policy"].shape == (4, 880) and obs["critic"].shape == (4, 1149)
+    assert env.single_observation_space["policy"].shape == (880,)
+    _, _, _, _, info = env.step(env.reference_action())
+    assert info["reward_terms"]["wrist_pos"].shape == (4,) and info["_reward_terms"].all()
+    assert info["metrics"]["_mpjpe"].all()
+    before = env.core.clip.copy(), env.core.frame.copy()
+    _, info = env.reset(options={"reset_mask": np.array([True, False, False, False])})
+    assert info["_clip"].tolist() == [True, False, False, False]
+    np.testing.assert_array_equal(env.core.frame[1:], before[1][1:])
+
+
+def test_vector_env_rejects_bad_actions(clips):
+    env = G1InteractiveTrackingVectorEnv(2, TrackingEnvConfig(), motions=clips)
+    env.reset(seed=0)
+    actions = np.zeros((2, 29))
+    actions[1, 5] = np.nan
+    with pytest.raises(ValueError, match=r"\(1, 5\)"):
+        env.step(actions)
+    with pytest.raises(ValueError, match="shape"):
+        env.step(np.zeros((3, 29)))
+
+
+def test_sampling_weights_reach_the_vector_env(clips):
+    env = G1InteractiveTrackingVectorEnv(3, TrackingEnvConfig(), motions=clips)
+    env.set_sampling_weights(np.array([1.0, 0.0]))
+    env.reset(seed=0)
+    assert env.core.clip.tolist() == [0, 0, 0]
