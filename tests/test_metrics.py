@@ -44,7 +44,7 @@ def test_environment_metrics_match_the_definitions():
     env = G1InteractiveTrackingEnv(dataclasses.replace(TrackingEnvConfig(), motions="builtin"), motions=[clip])
     env.reset(seed=2)
     sums = np.zeros(5)
-    for step in range(5):
+    for _ in range(5):
         _, _, terminated, truncated, info = env.step(env.reference_action())
         data, model = env.core.physics.datas[0], env.core.model
         frame = info["frame"]

@@ -143,7 +143,7 @@ def test_terminated_when_pushed_far_from_the_reference(clips):
     env = G1InteractiveTrackingEnv(QUIET, motions=clips)
     env.reset(seed=0, options={"clip": 1, "start_frame": 0})
     env.core.physics.add_root_velocity(0, np.array([0.0, 0.0, 6.0, 0.0, 0.0, 0.0]))  # a hard upward kick
-    for step in range(25):
+    for step in range(25):  # noqa: B007 - read after the loop
         _, _, terminated, truncated, info = env.step(env.reference_action())
         if terminated:
             break
@@ -166,7 +166,7 @@ def test_truncated_at_clip_end(clips):
     env = G1InteractiveTrackingEnv(QUIET, motions=clips)
     last = clips[1].num_frames - 1
     env.reset(seed=0, options={"clip": 1, "start_frame": last - 3})
-    for step in range(3):
+    for _ in range(3):
         _, _, terminated, truncated, info = env.step(env.reference_action())
     assert truncated and not terminated and info["termination"]["clip_end"]
     episode = info["motion_episode"]

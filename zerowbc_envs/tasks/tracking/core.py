@@ -15,9 +15,11 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-from zerowbc_envs.motion.clip import MotionClip
-from zerowbc_envs.motion.resample import resample
 from zerowbc_envs.metrics import METRIC_NAMES, EpisodeMetrics
+from zerowbc_envs.motion.clip import MotionClip
+from zerowbc_envs.motion.formats import load_motion
+from zerowbc_envs.motion.library import MotionLibrary
+from zerowbc_envs.motion.resample import resample
 from zerowbc_envs.robots import g1
 from zerowbc_envs.robots.g1_data import DEFAULT_JOINT_POS
 from zerowbc_envs.tasks.tracking import observations as obs_terms
@@ -30,10 +32,10 @@ from zerowbc_envs.tasks.tracking.kernel import (
     METRIC_COLUMNS,
     StateIndex,
     evaluate_batch,
-    prepare_step,
     output_layout,
     pack_float_constants,
     pack_int_constants,
+    prepare_step,
 )
 from zerowbc_envs.tasks.tracking.physics import BatchedPhysics
 from zerowbc_envs.tasks.tracking.reference import REF_COLUMNS, ReferenceBank
@@ -77,18 +79,14 @@ class StepResult:
 def load_motions(config: TrackingEnvConfig, motions=None) -> list[MotionClip]:
     """The clips the task tracks (``motions`` overrides ``config.motions``), resampled to the control rate."""
     if motions is None:
-        from zerowbc_envs.motion.library import MotionLibrary
-
         source = config.motions
         if source == "builtin":
             motions = MotionLibrary.builtin().clips
         elif Path(source).is_dir():
             motions = MotionLibrary.from_folder(source).clips
         else:
-            from zerowbc_envs.motion.formats import load_motion
-
             motions = [load_motion(source)]
-    elif hasattr(motions, "clips"):  # a MotionLibrary
+    elif isinstance(motions, MotionLibrary):
         motions = motions.clips
     fps = 1.0 / config.control_dt
     return [clip if abs(clip.fps - fps) < 1e-9 else resample(clip, fps) for clip in motions]

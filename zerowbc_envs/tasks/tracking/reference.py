@@ -13,7 +13,6 @@ import numpy as np
 from zerowbc_envs.motion.clip import MotionClip, MotionFormatError, unpack_g_inter
 from zerowbc_envs.robots.g1 import TRACKED_BODIES
 
-
 N_BODIES = len(TRACKED_BODIES)
 N_INTER = 5
 
