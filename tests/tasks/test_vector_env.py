@@ -93,3 +93,19 @@ def test_sampling_weights_reach_the_vector_env(clips):
     env.set_sampling_weights(np.array([1.0, 0.0]))
     env.reset(seed=0)
     assert env.core.clip.tolist() == [0, 0, 0]
+
+
+def test_disabled_autoreset_leaves_resets_to_the_caller(clips):
+    from gymnasium.vector import AutoresetMode
+
+    config = TrackingEnvConfig(episode_length_s=0.1)
+    env = G1InteractiveTrackingVectorEnv(2, config, motions=clips, autoreset_mode=AutoresetMode.DISABLED)
+    assert env.metadata["autoreset_mode"] == AutoresetMode.DISABLED
+    env.reset(seed=0)
+    for _ in range(5):
+        _, _, terminated, truncated, _ = env.step(env.reference_action())
+    assert (terminated | truncated).all()
+    _, reward, _, _, _ = env.step(env.reference_action())  # no hidden reset: it keeps stepping
+    assert np.all(reward != 0)
+    env.reset(options={"reset_mask": np.array([True, False])})
+    assert env.core.step_count.tolist() == [0, 6]

@@ -1,9 +1,11 @@
 """Native batched vector version of ``ZeroWBC/G1InteractiveTracking-v0``.
 
-Observations, rewards and terminations are computed once for the whole batch in numpy;
-physics runs on a thread pool (MuJoCo releases the GIL). Autoreset follows Gymnasium 1.x's
-default next-step semantics: the step after an episode ends resets that sub-environment,
-ignores its action and returns its first observation with zero reward. Sub-environment ``i``
+Observations, rewards and terminations are computed once for the whole batch (one compiled
+kernel); physics runs on a thread pool (MuJoCo releases the GIL). Autoreset follows Gymnasium
+1.x's default next-step semantics: the step after an episode ends resets that sub-environment,
+ignores its action and returns its first observation with zero reward. With
+``autoreset_mode=AutoresetMode.DISABLED`` (what TorchRL asks for) the caller resets finished
+sub-environments itself with ``reset(options={"reset_mask": mask})``. Sub-environment ``i``
 seeded with ``seed + i`` produces the same transitions as a single environment seeded so.
 """
 
@@ -39,7 +41,8 @@ class G1InteractiveTrackingVectorEnv(VectorEnv):
     metadata = {"render_modes": ["rgb_array"], "render_fps": 50, "autoreset_mode": AutoresetMode.NEXT_STEP}
 
     def __init__(self, num_envs: int, config: TrackingEnvConfig | None = None, motions=None,
-                 render_mode: str | None = None, max_episode_steps: int | None = None):
+                 render_mode: str | None = None, max_episode_steps: int | None = None,
+                 autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP):
         if num_envs < 1:
             raise ValueError(f"num_envs must be >= 1, got {num_envs}")
         config = config or TrackingEnvConfig()
@@ -48,6 +51,10 @@ class G1InteractiveTrackingVectorEnv(VectorEnv):
             config = dataclasses.replace(config, episode_length_s=max_episode_steps * config.control_dt)
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"the vector env renders only 'rgb_array' (sub-env 0), got {render_mode!r}")
+        self.autoreset_mode = AutoresetMode(autoreset_mode)
+        if self.autoreset_mode not in (AutoresetMode.NEXT_STEP, AutoresetMode.DISABLED):
+            raise ValueError(f"autoreset_mode must be NEXT_STEP or DISABLED, got {self.autoreset_mode}")
+        self.metadata = {**self.metadata, "autoreset_mode": self.autoreset_mode}
         self.config = config
         self.num_envs = num_envs
         self.render_mode = render_mode
@@ -89,7 +96,8 @@ class G1InteractiveTrackingVectorEnv(VectorEnv):
         info = self._step_info(result, active, terminated, truncated)
         if resetting.any():
             info.update(self._reset_info(resetting))
-        self._autoreset = terminated | truncated
+        if self.autoreset_mode == AutoresetMode.NEXT_STEP:
+            self._autoreset = terminated | truncated
         return result.observation, reward, terminated, truncated, info
 
     def _reset_info(self, mask: np.ndarray) -> dict[str, Any]:
