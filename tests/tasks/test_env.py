@@ -237,3 +237,12 @@ def test_rgb_and_chest_camera_rendering(clips):
     ego = env.render_camera(g1.CHEST_CAMERA)
     assert ego.shape == (64, 80, 3) and not np.array_equal(ego, frame)
     env.close()
+
+
+def test_human_render_without_display_is_a_clear_error(clips, monkeypatch):
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    env = G1InteractiveTrackingEnv(QUIET, motions=clips, render_mode="human")
+    env.reset(seed=0)
+    with pytest.raises(RuntimeError, match="needs a display"):
+        env.render()

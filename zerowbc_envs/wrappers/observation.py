@@ -20,7 +20,8 @@ from gymnasium.vector import VectorEnv
 def _group_space(space: gym.Space, group: str) -> gym.spaces.Box:
     if not isinstance(space, gym.spaces.Dict) or group not in space.spaces:
         keys = list(space.spaces) if isinstance(space, gym.spaces.Dict) else None
-        raise ValueError(f"expected a Dict observation space with group {group!r}, got {space} (groups: {keys})")
+        raise ValueError(f"no observation group {group!r} (groups: {keys}); expected a Dict observation space, "
+                         f"got {type(space).__name__}")
     sub = space.spaces[group]
     if not isinstance(sub, gym.spaces.Box):
         raise ValueError(f"observation group {group!r} must be a Box, got {sub}")
@@ -32,7 +33,7 @@ def _group_structure(env: gym.Env | VectorEnv, group: str) -> dict[str, slice]:
     return dict(structure[group]) if structure and group in structure else {}
 
 
-class ActorObservation(gym.ObservationWrapper):
+class ActorObservation(gym.ObservationWrapper, gym.utils.RecordConstructorArgs):
     """Observations reduced to one group of the Dict, by default the actor's ``policy`` vector (880,).
 
     Args:
@@ -41,7 +42,8 @@ class ActorObservation(gym.ObservationWrapper):
     """
 
     def __init__(self, env: gym.Env, group: str = "policy") -> None:
-        super().__init__(env)
+        gym.utils.RecordConstructorArgs.__init__(self, group=group)
+        gym.ObservationWrapper.__init__(self, env)
         self.group = group
         self.observation_space = _group_space(env.observation_space, group)
         self.observation_structure = _group_structure(env, group)

@@ -86,7 +86,7 @@ def _step_terms(info: dict[str, Any]) -> dict[str, Any]:
     return info["reward_terms"]
 
 
-class RewardWeights(gym.Wrapper):
+class RewardWeights(gym.Wrapper, gym.utils.RecordConstructorArgs):
     """Reward recomputed from ``info["reward_terms"]`` with some term weights replaced.
 
     ``reward = sum_i w_i * term_i * (control_dt if config.rewards.scale_by_dt else 1)`` over the
@@ -99,7 +99,8 @@ class RewardWeights(gym.Wrapper):
     """
 
     def __init__(self, env: gym.Env, weights: Mapping[str, float]) -> None:
-        super().__init__(env)
+        gym.utils.RecordConstructorArgs.__init__(self, weights=dict(weights))
+        gym.Wrapper.__init__(self, env)
         config = tracking_config(env)
         self.weights = resolve_weights(config, weights)
         self.dt_scale = dt_scale(config)
@@ -120,7 +121,7 @@ class RewardWeights(gym.Wrapper):
         return obs, float(reward), terminated, truncated, info
 
 
-class RewardTermStatistics(gym.Wrapper):
+class RewardTermStatistics(gym.Wrapper, gym.utils.RecordConstructorArgs):
     """Per-term episode sums in ``info["episode_reward_terms"]`` at the end of each episode.
 
     The dict maps each active term to ``sum_t w * term_t * dt`` (its share of the return, with the
@@ -130,7 +131,8 @@ class RewardTermStatistics(gym.Wrapper):
     """
 
     def __init__(self, env: gym.Env, info_key: str = "episode_reward_terms") -> None:
-        super().__init__(env)
+        gym.utils.RecordConstructorArgs.__init__(self, info_key=info_key)
+        gym.Wrapper.__init__(self, env)
         config = tracking_config(env)
         self.info_key = info_key
         self.dt_scale = dt_scale(config)
@@ -210,10 +212,10 @@ class RewardTermStatisticsVector(gym.vector.VectorWrapper):
         self._prev_done = np.zeros(self.num_envs, dtype=bool)
 
     def reset(self, *, seed=None, options=None):
-        obs, info = self.env.reset(seed=seed, options=options)
         mask = np.ones(self.num_envs, dtype=bool)
-        if options and "reset_mask" in options:
+        if options and "reset_mask" in options:  # read first: RecordEpisodeStatistics below pops it
             mask = np.asarray(options["reset_mask"], dtype=bool)
+        obs, info = self.env.reset(seed=seed, options=options)
         self._weighted[mask] = 0.0
         self._raw[mask] = 0.0
         self._prev_done[mask] = False

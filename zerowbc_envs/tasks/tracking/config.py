@@ -10,7 +10,7 @@ from __future__ import annotations
 import dataclasses
 from collections.abc import Mapping
 from dataclasses import dataclass, field
-from types import MappingProxyType
+from collections.abc import Iterator
 
 
 @dataclass(frozen=True)
@@ -25,8 +25,33 @@ class RewardTerm:
             raise ValueError(f"reward sigma must be positive, got {self.sigma}")
 
 
-def _frozen(mapping: Mapping[str, RewardTerm | None]) -> Mapping[str, RewardTerm | None]:
-    return MappingProxyType(dict(mapping))
+class TermTable(Mapping):
+    """A read-only, picklable name -> RewardTerm table (configs are copied and sent to worker processes)."""
+
+    def __init__(self, terms: Mapping[str, RewardTerm | None]) -> None:
+        self._terms = dict(terms)
+
+    def __getitem__(self, name: str) -> RewardTerm | None:
+        return self._terms[name]
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self._terms)
+
+    def __len__(self) -> int:
+        return len(self._terms)
+
+    def __repr__(self) -> str:
+        return f"TermTable({self._terms!r})"
+
+    def __eq__(self, other: object) -> bool:
+        return isinstance(other, Mapping) and dict(self) == dict(other)
+
+    def __hash__(self) -> int:
+        return hash(tuple(self._terms.items()))
+
+
+def _frozen(mapping: Mapping[str, RewardTerm | None]) -> TermTable:
+    return TermTable(mapping)
 
 
 # The paper's regularization table (shared by both reward sets).

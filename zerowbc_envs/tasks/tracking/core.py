@@ -98,7 +98,8 @@ class TrackingCore:
     def __init__(self, config: TrackingEnvConfig, num_envs: int, motions=None) -> None:
         self.config = config
         self.num_envs = num_envs
-        self.bank = ReferenceBank(load_motions(config, motions), config.control_dt)
+        self.clips = load_motions(config, motions)
+        self.bank = ReferenceBank(self.clips, config.control_dt)
         self.model = g1.build_g1_model(config.robot_mjcf)
         self.physics = BatchedPhysics(self.model, num_envs, config.decimation, config.num_threads)
         self.indices = self.physics.indices

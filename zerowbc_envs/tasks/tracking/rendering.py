@@ -52,6 +52,10 @@ class HumanViewer:
     def __init__(self, model: mujoco.MjModel, data: mujoco.MjData) -> None:
         import mujoco.viewer
 
+        # GLFW aborts the process (not an exception) when there is no display, so check first.
+        if not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+            raise RuntimeError("render_mode='human' needs a display (DISPLAY or WAYLAND_DISPLAY is unset); "
+                               "use render_mode='rgb_array' on headless machines")
         try:
             self._viewer = mujoco.viewer.launch_passive(model, data)
         except Exception as error:

@@ -66,6 +66,7 @@ class G1InteractiveTrackingVectorEnv(VectorEnv):
         self.observation_structure = observation_structure(self.core)
         self._rngs = [seeding.np_random()[0] for _ in range(num_envs)]
         self._autoreset = np.zeros(num_envs, dtype=bool)
+        self._episode_log: list[dict[str, np.ndarray]] = []
         self._renderer: OffscreenRenderer | None = None
 
     def reset(self, *, seed: int | list[int | None] | None = None, options: dict | None = None):
@@ -118,7 +119,15 @@ class G1InteractiveTrackingVectorEnv(VectorEnv):
                 "length": core.step_count.copy(), "success": ~terminated, **{k: v.copy() for k, v in means.items()},
             }
             info["motion_episode"], info["_motion_episode"] = _masked(episode, done), done
+            self._episode_log.append({key: value[done] for key, value in episode.items()})
         return info
+
+    def drain_episodes(self) -> dict[str, np.ndarray]:
+        """Summaries of the episodes finished since the last call (for trainers whose env wrapper drops info)."""
+        log, self._episode_log = self._episode_log, []
+        if not log:
+            return {}
+        return {key: np.concatenate([entry[key] for entry in log]) for key in log[0]}
 
     def set_sampling_weights(self, weights: np.ndarray) -> None:
         """Reset-sampling weights per clip (n_clips,) or per clip and start bin (n_clips, n_bins)."""
@@ -132,16 +141,18 @@ class G1InteractiveTrackingVectorEnv(VectorEnv):
     def clip_names(self) -> tuple[str, ...]:
         return self.core.bank.names
 
-    def render(self):
+    def render(self) -> tuple[np.ndarray, ...] | None:
+        """One RGB frame per sub-environment (Gymnasium's vector convention), with target markers."""
         if self.render_mode != "rgb_array":
             gym.logger.warn("render() needs render_mode='rgb_array'")
             return None
+        core = self.core
         if self._renderer is None:
             height, width = self.config.render_size
-            self._renderer = OffscreenRenderer(self.core.physics.models[0], height, width)
-        core = self.core
-        markers = core.bank.frames(core.bank.global_index(core.clip[:1], core.frame[:1])).inter_pos_w[0]
-        return self._renderer.render(core.physics.datas[0], self.config.render_camera, markers)
+            self._renderer = OffscreenRenderer(core.physics.models[0], height, width)
+        markers = core.bank.frames(core.bank.global_index(core.clip, core.frame)).inter_pos_w
+        return tuple(self._renderer.render(data, self.config.render_camera, markers[i])
+                     for i, data in enumerate(core.physics.datas))
 
     def close_extras(self, **kwargs):
         if self._renderer is not None:
