@@ -134,3 +134,55 @@ def exact_forward_kinematics(motion: SMPLMotion, model_path: str) -> np.ndarray:
                       transl=torch.as_tensor(motion.trans, dtype=torch.float32),
                       betas=torch.as_tensor(betas, dtype=torch.float32))
     return output.joints[:, :skeleton.NUM_POSED_JOINTS].numpy().astype(np.float64)
+
+
+@dataclass
+class JointMotion:
+    """A human motion as 22 SMPL joint positions per frame, in ZeroWBC's Z-up world (metres).
+
+    The input of retargeting for sources that give positions, not rotations (HumanML3D), and
+    what :meth:`from_smpl` makes of an :class:`SMPLMotion` with the neutral skeleton.
+
+    - ``fps``: frames per second.
+    - ``joints``: (T, 22, 3) positions, joint order :data:`skeleton.JOINT_NAMES` (pelvis first),
+      Z-up world (MuJoCo's, the G1's): up is +z; a motion has no fixed heading, but HumanML3D
+      clips start facing +x with the person's left along +y.
+    - ``text``: the main description ("" when none); ``texts``: every description of the whole clip.
+    - ``name``, ``source``: identifier and provenance (dataset and file).
+    """
+
+    fps: float
+    joints: np.ndarray
+    text: str = ""
+    texts: list[str] = field(default_factory=list)
+    name: str = ""
+    source: str = ""
+
+    def __post_init__(self) -> None:
+        self.joints = np.asarray(self.joints, dtype=np.float64)
+        where = self.name or "JointMotion"
+        if not np.isfinite(self.fps) or self.fps <= 0:
+            raise SMPLFormatError(f"{where}: fps must be positive, got {self.fps}")
+        expected = (skeleton.NUM_POSED_JOINTS, 3)
+        if self.joints.ndim != 3 or self.joints.shape[1:] != expected:
+            raise SMPLFormatError(f"{where}: joints has shape {self.joints.shape}, expected (T, 22, 3)")
+        if not np.all(np.isfinite(self.joints)):
+            bad = tuple(int(i) for i in np.argwhere(~np.isfinite(self.joints))[0])
+            raise SMPLFormatError(f"{where}: joints has a non-finite value at index {bad}")
+        if not self.text and self.texts:
+            self.text = self.texts[0]
+
+    @property
+    def num_frames(self) -> int:
+        return len(self.joints)
+
+    @property
+    def duration(self) -> float:
+        return (self.num_frames - 1) / self.fps
+
+    @classmethod
+    def from_smpl(cls, motion: SMPLMotion, offsets: np.ndarray | None = None) -> JointMotion:
+        """The joint positions of ``motion`` (neutral skeleton unless ``offsets``), in the Z-up world."""
+        positions, _ = forward_kinematics(motion.to_z_up(), offsets)
+        return cls(fps=motion.fps, joints=positions, text=motion.text, texts=list(motion.texts),
+                   name=motion.name, source=motion.source)
