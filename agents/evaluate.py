@@ -1,0 +1,107 @@
+"""Deterministic evaluation of a tracking policy over a motion set: per-clip and mean metrics.
+
+Each clip is played from its first frame with no reset noise, no domain randomization and no
+observation noise, until it ends or the robot fails. Reported per clip and as means: MPJPE,
+MPJAE, MPJVE, MPIPE, MPIVE (the episode means of the env's per-step metrics), success (no
+termination) and the fraction of the clip completed.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from agents.policies import CheckpointPolicy, Policy
+from zerowbc_envs.metrics import METRIC_NAMES
+from zerowbc_envs.tasks.tracking.config import ResetNoiseConfig, TrackingEnvConfig, ablation
+from zerowbc_envs.tasks.tracking.env import G1InteractiveTrackingEnv
+
+
+def evaluation_config(policy: Policy, motions: str = "builtin", render_size=(360, 480)) -> TrackingEnvConfig:
+    variant = policy.variant if isinstance(policy, CheckpointPolicy) else "ours"
+    base = TrackingEnvConfig(motions=motions, reset_noise=ResetNoiseConfig(scale=0.0), episode_length_s=600.0,
+                             render_size=render_size)
+    return ablation(variant, base)
+
+
+def evaluate(policy: Policy, motions: str = "builtin", clips: list[str] | None = None, seed: int = 0,
+             video_dir: str | Path | None = None) -> dict:
+    """Run ``policy`` over the clips; returns {"per_clip": {...}, "mean": {...}, ...}."""
+    config = evaluation_config(policy, motions)
+    env = G1InteractiveTrackingEnv(config, render_mode="rgb_array" if video_dir else None)
+    names = clips or list(env.clip_names)
+    unknown = sorted(set(names) - set(env.clip_names))
+    if unknown:
+        raise ValueError(f"unknown clips {unknown}; available: {list(env.clip_names)}")
+    per_clip = {}
+    for name in names:
+        obs, _ = env.reset(seed=seed, options={"clip": name, "start_frame": 0})
+        frames = [env.render()] if video_dir else []
+        while True:
+            obs, _, terminated, truncated, info = env.step(policy(env, obs))
+            if video_dir:
+                frames.append(env.render())
+            if terminated or truncated:
+                break
+        episode = info["motion_episode"]
+        length = env.core.bank.lengths[env.core.bank.names.index(name)] - 1
+        per_clip[name] = {
+            **{k: episode[k] for k in METRIC_NAMES},
+            "success": bool(episode["success"]), "steps": int(episode["length"]),
+            "completed": float(episode["length"] / max(length, 1)),
+            "termination": next((k for k, v in info["termination"].items() if v), None),
+        }
+        if video_dir:
+            write_video(Path(video_dir) / f"{name}.mp4", frames, env.metadata["render_fps"])
+    env.close()
+    mean = {k: float(np.mean([c[k] for c in per_clip.values()])) for k in METRIC_NAMES}
+    mean["success_rate"] = float(np.mean([c["success"] for c in per_clip.values()]))
+    mean["completed"] = float(np.mean([c["completed"] for c in per_clip.values()]))
+    return {"policy": policy.name, "motions": motions, "seed": seed, "per_clip": per_clip, "mean": mean}
+
+
+def write_video(path: Path, frames: list[np.ndarray], fps: int) -> None:
+    import imageio.v2 as imageio
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=".mp4")
+    os.close(fd)
+    try:
+        imageio.mimwrite(tmp, frames, fps=fps, macro_block_size=1)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def to_markdown(results: dict) -> str:
+    header = "| clip | " + " | ".join(METRIC_NAMES) + " | success | completed |"
+    lines = [f"Policy `{results['policy']}` on `{results['motions']}` (seed {results['seed']})", "", header,
+             "|---|" + "---:|" * (len(METRIC_NAMES) + 2)]
+    for name, clip in results["per_clip"].items():
+        values = " | ".join(f"{clip[k]:.4f}" for k in METRIC_NAMES)
+        lines.append(f"| {name} | {values} | {'yes' if clip['success'] else 'no'} | {clip['completed']:.2f} |")
+    mean = results["mean"]
+    values = " | ".join(f"{mean[k]:.4f}" for k in METRIC_NAMES)
+    lines.append(f"| **mean** | {values} | {mean['success_rate']:.2f} | {mean['completed']:.2f} |")
+    return "\n".join(lines) + "\n"
+
+
+def write_results(results: dict, out_dir: str | Path, stem: str = "evaluation") -> tuple[Path, Path]:
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    paths = []
+    for suffix, text in (("json", json.dumps(results, indent=2)), ("md", to_markdown(results))):
+        path = out_dir / f"{stem}.{suffix}"
+        fd, tmp = tempfile.mkstemp(dir=out_dir, prefix=f".{stem}.", suffix=".tmp")
+        with os.fdopen(fd, "w") as handle:
+            handle.write(text)
+        os.replace(tmp, path)
+        paths.append(path)
+    return paths[0], paths[1]
+

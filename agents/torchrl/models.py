@@ -1,0 +1,155 @@
+"""Actor and critic networks of the asymmetric tracker (paper: Temporal Conditioning with Future Motion Encoding).
+
+The actor reads the deployable ``policy`` observation: the current and short-horizon targets go
+straight into its MLP, the five long-horizon targets pass through a lightweight temporal
+convolution first, and the 96-d proprioception joins them. The critic is an MLP on the
+privileged ``critic`` observation. Both normalize their inputs with running statistics that
+are saved with the model. Slices come from the environment's ``observation_structure``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import torch
+from torch import nn
+
+TARGET_DIM = 98
+
+
+@dataclass(frozen=True)
+class ModelConfig:
+    actor_hidden: tuple[int, ...] = (512, 256, 128)  # the field's PPO sizes (REFERENCES.md)
+    critic_hidden: tuple[int, ...] = (512, 256, 128)
+    encoder_channels: int = 64
+    encoder_kernel: int = 3
+    encoder_out: int = 128
+    use_future_encoder: bool = True  # False: the w/o F.C. ablation drops the long horizon and its encoder
+    init_std: float = 1.0
+    obs_clip: float = 5.0
+
+
+class RunningNorm(nn.Module):
+    """Running mean and variance (parallel Welford update), clipped normalization; state in buffers."""
+
+    def __init__(self, size: int, clip: float = 5.0, eps: float = 1e-8) -> None:
+        super().__init__()
+        self.clip, self.eps = clip, eps
+        self.register_buffer("mean", torch.zeros(size, dtype=torch.float64))
+        self.register_buffer("var", torch.ones(size, dtype=torch.float64))
+        self.register_buffer("count", torch.tensor(eps, dtype=torch.float64))
+
+    @torch.no_grad()
+    def update(self, x: torch.Tensor) -> None:
+        x = x.reshape(-1, x.shape[-1]).to(torch.float64)
+        batch_mean, batch_var, n = x.mean(0), x.var(0, unbiased=False), x.shape[0]
+        delta = batch_mean - self.mean
+        total = self.count + n
+        # In place: collectors and exported copies hold references to these buffers.
+        self.var.copy_((self.var * self.count + batch_var * n + delta**2 * self.count * n / total) / total)
+        self.mean.add_(delta * n / total)
+        self.count.copy_(total)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        std = torch.sqrt(self.var + self.eps).to(x.dtype)
+        return torch.clamp((x - self.mean.to(x.dtype)) / std, -self.clip, self.clip)
+
+
+def mlp(sizes: list[int], activation=nn.ELU) -> nn.Sequential:
+    layers: list[nn.Module] = []
+    for i in range(len(sizes) - 1):
+        layers.append(nn.Linear(sizes[i], sizes[i + 1]))
+        if i < len(sizes) - 2:
+            layers.append(activation())
+    return nn.Sequential(*layers)
+
+
+class FutureMotionEncoder(nn.Module):
+    """(B, K, 98) long-horizon targets -> (B, out): two 1-D convolutions over the K future frames."""
+
+    def __init__(self, num_frames: int, channels: int, kernel: int, out: int) -> None:
+        super().__init__()
+        padding = kernel // 2
+        self.conv = nn.Sequential(
+            nn.Conv1d(TARGET_DIM, channels, kernel, padding=padding), nn.ELU(),
+            nn.Conv1d(channels, channels, kernel, padding=padding), nn.ELU(),
+        )
+        self.head = nn.Linear(channels * num_frames, out)
+
+    def forward(self, targets: torch.Tensor) -> torch.Tensor:
+        features = self.conv(targets.transpose(1, 2))  # Conv1d wants (B, channels=98, time)
+        return nn.functional.elu(self.head(features.flatten(1)))
+
+
+@dataclass(frozen=True)
+class ActorLayout:
+    """Where the actor's input groups sit in the 880-d policy vector."""
+
+    near: slice  # current + short-horizon targets
+    long: slice
+    proprio: slice
+    dim: int
+    long_frames: int = field(init=False)
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "long_frames", (self.long.stop - self.long.start) // TARGET_DIM)
+
+    @classmethod
+    def from_structure(cls, policy: dict[str, slice]) -> ActorLayout:
+        near = slice(policy["current_target"].start, policy["short_future_targets"].stop)
+        proprio = slice(policy["motion_anchor_ori_b"].start, policy["prev_actions"].stop)
+        return cls(near=near, long=policy["long_future_targets"], proprio=proprio, dim=proprio.stop)
+
+
+class Actor(nn.Module):
+    """Gaussian policy over the 29 joint offsets: (loc, scale) from the normalized policy observation."""
+
+    def __init__(self, layout: ActorLayout, action_dim: int, config: ModelConfig) -> None:
+        super().__init__()
+        self.layout, self.config = layout, config
+        self.norm = RunningNorm(layout.dim, config.obs_clip)
+        near = layout.near.stop - layout.near.start
+        proprio = layout.proprio.stop - layout.proprio.start
+        width = near + proprio
+        if config.use_future_encoder:
+            self.encoder = FutureMotionEncoder(layout.long_frames, config.encoder_channels, config.encoder_kernel,
+                                               config.encoder_out)
+            width += config.encoder_out
+        self.body = mlp([width, *config.actor_hidden, action_dim])
+        self.log_std = nn.Parameter(torch.full((action_dim,), float(torch.log(torch.tensor(config.init_std)))))
+
+    def features(self, policy_obs: torch.Tensor) -> torch.Tensor:
+        x = self.norm(policy_obs)
+        parts = [x[..., self.layout.near], x[..., self.layout.proprio]]
+        if self.config.use_future_encoder:
+            lead = x.shape[:-1]
+            long = x[..., self.layout.long].reshape(-1, self.layout.long_frames, TARGET_DIM)
+            parts.append(self.encoder(long).reshape(*lead, -1))
+        return torch.cat(parts, dim=-1)
+
+    def forward(self, policy_obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        loc = self.body(self.features(policy_obs))
+        return loc, self.log_std.exp().expand_as(loc)
+
+
+class Critic(nn.Module):
+    """State value from the normalized privileged observation."""
+
+    def __init__(self, critic_dim: int, config: ModelConfig) -> None:
+        super().__init__()
+        self.norm = RunningNorm(critic_dim, config.obs_clip)
+        self.body = mlp([critic_dim, *config.critic_hidden, 1])
+
+    def forward(self, critic_obs: torch.Tensor) -> torch.Tensor:
+        return self.body(self.norm(critic_obs))
+
+
+class DeterministicActor(nn.Module):
+    """The actor's mean action: what evaluation and the ONNX export run."""
+
+    def __init__(self, actor: Actor) -> None:
+        super().__init__()
+        self.actor = actor
+
+    def forward(self, policy_obs: torch.Tensor) -> torch.Tensor:
+        return self.actor(policy_obs)[0]

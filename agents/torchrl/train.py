@@ -1,0 +1,284 @@
+"""Asymmetric PPO for the interactive tracker, assembled from TorchRL's parts.
+
+One readable loop (CleanRL style) over TorchRL components: the project's native vector env
+behind TorchRL's ``GymWrapper`` (autoreset disabled, TorchRL resets finished envs), a
+``Collector``, ``GAE`` and ``ClipPPOLoss`` whose critic reads the privileged ``critic`` key while
+the actor reads ``policy``. Truncations bootstrap (GAE stops only at ``terminated``). The
+learning rate adapts to the measured KL; the curriculum sampler is fed the finished episodes
+and pushed back to the env every iteration; everything is checkpointed atomically.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import logging
+import os
+import tempfile
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+from gymnasium.vector import AutoresetMode
+from tensordict.nn import TensorDictModule
+from torchrl.collectors import Collector
+from torchrl.envs import GymWrapper
+from torchrl.modules import IndependentNormal, ProbabilisticActor, ValueOperator
+from torchrl.objectives import ClipPPOLoss
+from torchrl.objectives.value import GAE
+
+from agents.torchrl.models import Actor, ActorLayout, Critic, ModelConfig
+from zerowbc_envs.curriculum.sampler import CurriculumConfig, CurriculumSampler
+from zerowbc_envs.tasks.tracking.config import (
+    DomainRandomizationConfig,
+    ObservationNoiseConfig,
+    TrackingEnvConfig,
+    ablation,
+)
+from zerowbc_envs.tasks.tracking.vector_env import G1InteractiveTrackingVectorEnv
+
+logger = logging.getLogger(__name__)
+CHECKPOINT_NAME = "checkpoint.pt"
+CHECKPOINT_FORMAT = "zerowbc.tracker"
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """PPO and run settings (defaults: the field's G1 tracking values, REFERENCES.md)."""
+
+    variant: str = "ours"  # ours | wo_curr | wo_as | wo_fc | wo_interact | general
+    motions: str = "builtin"  # "builtin", a motion file or a folder
+    num_envs: int = 64
+    steps_per_env: int = 24  # rollout length per iteration
+    iterations: int = 1000
+    epochs: int = 5
+    minibatches: int = 4
+    learning_rate: float = 1e-3
+    kl_target: float = 0.01  # KL-adaptive learning rate (x1.5 / 1.5 outside [target/2, 2 target])
+    lr_bounds: tuple[float, float] = (1e-5, 1e-2)
+    gamma: float = 0.99
+    lam: float = 0.95
+    clip: float = 0.2
+    entropy: float = 0.005
+    value_coef: float = 1.0
+    max_grad_norm: float = 1.0
+    domain_randomization: bool = True
+    observation_noise: bool = True
+    checkpoint_every: int = 25
+    out_dir: str = "runs/tracker"
+    seed: int = 0
+    torch_threads: int | None = None
+    model: ModelConfig = field(default_factory=ModelConfig)
+
+    def __post_init__(self) -> None:
+        if (self.num_envs * self.steps_per_env) % self.minibatches:
+            raise ValueError("num_envs * steps_per_env must be divisible by minibatches")
+
+    def env_config(self) -> TrackingEnvConfig:
+        base = TrackingEnvConfig(
+            motions=self.motions,
+            domain_randomization=DomainRandomizationConfig(enabled=self.domain_randomization),
+            observation_noise=ObservationNoiseConfig(enabled=self.observation_noise),
+        )
+        return ablation(self.variant, base)
+
+    def model_config(self) -> ModelConfig:
+        if self.variant == "wo_fc":
+            return dataclasses.replace(self.model, use_future_encoder=False)
+        return self.model
+
+
+def build_modules(structure: dict, action_dim: int, critic_dim: int, config: ModelConfig):
+    """TorchRL actor (Gaussian over actions from ``policy``) and critic (value from ``critic``)."""
+    actor_net = Actor(ActorLayout.from_structure(structure["policy"]), action_dim, config)
+    critic_net = Critic(critic_dim, config)
+    actor = ProbabilisticActor(
+        TensorDictModule(actor_net, in_keys=["policy"], out_keys=["loc", "scale"]),
+        in_keys=["loc", "scale"], distribution_class=IndependentNormal, return_log_prob=True,
+    )
+    critic = ValueOperator(critic_net, in_keys=["critic"])
+    return actor, critic, actor_net, critic_net
+
+
+def atomic_torch_save(obj, path: Path) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    os.close(fd)
+    try:
+        torch.save(obj, tmp)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def adapt_learning_rate(lr: float, kl: float, target: float, bounds: tuple[float, float]) -> float:
+    """rsl_rl's KL-adaptive schedule."""
+    if kl > 2.0 * target:
+        lr /= 1.5
+    elif kl < 0.5 * target:
+        lr *= 1.5
+    return float(min(max(lr, bounds[0]), bounds[1]))
+
+
+class Trainer:
+    """Owns the env, the models, the optimizer and the curriculum; ``train()`` runs the iterations."""
+
+    def __init__(self, config: TrainConfig, resume: bool = False) -> None:
+        self.config = config
+        self.out_dir = Path(config.out_dir)
+        if config.torch_threads:
+            torch.set_num_threads(config.torch_threads)
+        torch.manual_seed(config.seed)
+        self.native = G1InteractiveTrackingVectorEnv(config.num_envs, config.env_config(),
+                                                     autoreset_mode=AutoresetMode.DISABLED)
+        self.env = GymWrapper(self.native, device="cpu")
+        self.env.set_seed(config.seed)
+        action_dim = self.native.single_action_space.shape[0]
+        critic_dim = self.native.single_observation_space["critic"].shape[0]
+        self.actor, self.critic, self.actor_net, self.critic_net = build_modules(
+            self.native.observation_structure, action_dim, critic_dim, config.model_config())
+        self.loss = ClipPPOLoss(self.actor, self.critic, clip_epsilon=config.clip, entropy_coeff=config.entropy,
+                                critic_coeff=config.value_coef, loss_critic_type="l2", normalize_advantage=True)
+        self.gae = GAE(gamma=config.gamma, lmbda=config.lam, value_network=self.critic, average_gae=False)
+        self.optimizer = torch.optim.Adam(self.loss.parameters(), lr=config.learning_rate)
+        self.learning_rate = config.learning_rate
+        curriculum = CurriculumConfig() if config.variant != "wo_as" else CurriculumConfig(adaptive=None)
+        self.sampler = CurriculumSampler.from_clips(self.native.core.clips, curriculum)
+        self.iteration = 0
+        self.history: list[dict] = []
+        if resume:
+            self.load(self.out_dir / CHECKPOINT_NAME)
+        self.sampler.push_to(self.native)
+
+    # ------------------------------------------------------------------ checkpoints
+    def state_dict(self) -> dict:
+        return {
+            "format": CHECKPOINT_FORMAT, "iteration": self.iteration, "learning_rate": self.learning_rate,
+            "actor": self.actor_net.state_dict(), "critic": self.critic_net.state_dict(),
+            "optimizer": self.optimizer.state_dict(), "curriculum": self.sampler.state_dict(),
+            "config": dataclasses.asdict(self.config), "history": self.history,
+            "torch_rng": torch.get_rng_state(),
+            "structure": {k: {n: (s.start, s.stop) for n, s in v.items()}
+                          for k, v in self.native.observation_structure.items()},
+        }
+
+    def save(self) -> Path:
+        path = self.out_dir / CHECKPOINT_NAME
+        atomic_torch_save(self.state_dict(), path)
+        return path
+
+    def load(self, path: Path) -> None:
+        if not path.is_file():
+            raise FileNotFoundError(f"no checkpoint at {path}; start without --resume or point --out-dir at a run")
+        state = torch.load(path, weights_only=False)
+        if state.get("format") != CHECKPOINT_FORMAT:
+            raise ValueError(f"{path} is not a ZeroWBC tracker checkpoint")
+        self.actor_net.load_state_dict(state["actor"])
+        self.critic_net.load_state_dict(state["critic"])
+        self.optimizer.load_state_dict(state["optimizer"])
+        self.learning_rate = state["learning_rate"]
+        for group in self.optimizer.param_groups:
+            group["lr"] = self.learning_rate
+        self.sampler.load_state_dict(state["curriculum"])
+        self.iteration = state["iteration"]
+        self.history = state["history"]
+        torch.set_rng_state(state["torch_rng"])
+
+    # ------------------------------------------------------------------ training
+    def train(self, iterations: int | None = None, progress: bool = True) -> list[dict]:
+        cfg = self.config
+        target = cfg.iterations if iterations is None else self.iteration + iterations
+        frames = cfg.num_envs * cfg.steps_per_env
+        collector = Collector(self.env, self.actor, frames_per_batch=frames,
+                              total_frames=frames * max(target - self.iteration, 0),
+                              auto_register_policy_transforms=False)
+        bar = None
+        if progress:
+            from tqdm import tqdm
+
+            bar = tqdm(total=target, initial=self.iteration, unit="it")
+        try:
+            start = time.perf_counter()
+            for batch in collector:
+                stats = self._update(batch)
+                stats.update(self._feed_curriculum())
+                self.iteration += 1
+                elapsed = time.perf_counter() - start
+                stats.update(iteration=self.iteration, env_steps_per_s=frames / elapsed,
+                             learning_rate=self.learning_rate)
+                start = time.perf_counter()
+                self.history.append(stats)
+                if bar is not None:
+                    bar.update(1)
+                    bar.set_postfix(sps=f"{stats['env_steps_per_s']:.0f}", reward=f"{stats['reward']:.3f}",
+                                    mpjpe=f"{stats.get('mpjpe', float('nan')):.3f}")
+                if self.iteration % cfg.checkpoint_every == 0 or self.iteration >= target:
+                    self.save()
+                    self._write_history()
+                if self.iteration >= target:
+                    break
+        finally:
+            collector.shutdown()
+            if bar is not None:
+                bar.close()
+        return self.history
+
+    def _update(self, batch) -> dict:
+        cfg = self.config
+        with torch.no_grad():
+            self.gae(batch)
+        flat = batch.reshape(-1)
+        size = flat.shape[0] // cfg.minibatches
+        kls, losses = [], []
+        for _ in range(cfg.epochs):
+            order = torch.randperm(flat.shape[0])
+            for i in range(cfg.minibatches):
+                out = self.loss(flat[order[i * size:(i + 1) * size]])
+                loss = out["loss_objective"] + out["loss_critic"] + out["loss_entropy"]
+                self.optimizer.zero_grad()
+                loss.backward()
+                torch.nn.utils.clip_grad_norm_(self.loss.parameters(), cfg.max_grad_norm)
+                self.optimizer.step()
+                kl = out["kl_approx"].item()
+                kls.append(kl)
+                losses.append((out["loss_objective"].item(), out["loss_critic"].item()))
+                # rsl_rl adapts after every minibatch on the KL measured before its step.
+                self.learning_rate = adapt_learning_rate(self.learning_rate, kl, cfg.kl_target, cfg.lr_bounds)
+                for group in self.optimizer.param_groups:
+                    group["lr"] = self.learning_rate
+        # Normalizers change after the update, so that collection and update of one iteration agree.
+        self.actor_net.norm.update(batch["policy"])
+        self.critic_net.norm.update(batch["critic"])
+        policy_loss, value_loss = np.mean(losses, axis=0)
+        return {"reward": float(batch["next", "reward"].mean()), "kl": float(np.mean(kls)),
+                "policy_loss": float(policy_loss), "value_loss": float(value_loss),
+                "action_std": float(self.actor_net.log_std.detach().exp().mean())}
+
+    def _feed_curriculum(self) -> dict:
+        episodes = self.native.drain_episodes()
+        stats: dict = {}
+        if episodes:
+            metrics = {k: episodes[k] for k in ("mpjpe", "mpjae", "mpjve", "mpipe", "mpive")}
+            self.sampler.update(episodes["clip"], episodes["success"], episodes["start_bin"], **metrics)
+            stats.update({k: float(np.mean(v)) for k, v in metrics.items()})
+            stats["success_rate"] = float(np.mean(episodes["success"]))
+            stats["episode_length"] = float(np.mean(episodes["length"]))
+        self.sampler.step()
+        self.sampler.push_to(self.native)
+        stats.update({k: float(v) for k, v in self.sampler.log_stats().items()
+                      if isinstance(v, (int, float, np.number)) and not isinstance(v, bool)})
+        return stats
+
+    def _write_history(self) -> None:
+        path = self.out_dir / "history.json"
+        fd, tmp = tempfile.mkstemp(dir=self.out_dir, prefix=".history.", suffix=".tmp")
+        with os.fdopen(fd, "w") as handle:
+            json.dump(self.history, handle)
+        os.replace(tmp, path)
+
+    def close(self) -> None:
+        self.env.close()

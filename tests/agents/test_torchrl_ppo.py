@@ -1,0 +1,132 @@
+"""TorchRL asymmetric PPO: a few real iterations, exact resume, evaluation and ONNX export."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from agents.evaluate import evaluate, write_results
+from agents.policies import CheckpointPolicy, FeedforwardPolicy
+from agents.torchrl.models import Actor, ActorLayout, FutureMotionEncoder, ModelConfig, RunningNorm
+from agents.torchrl.train import CHECKPOINT_NAME, TrainConfig, Trainer, adapt_learning_rate
+
+SMALL = dict(num_envs=4, steps_per_env=8, minibatches=2, epochs=2, checkpoint_every=2,
+             model=ModelConfig(actor_hidden=(32,), critic_hidden=(32,), encoder_channels=8, encoder_out=8))
+
+
+@pytest.fixture(scope="module")
+def trained(tmp_path_factory):
+    out = tmp_path_factory.mktemp("run")
+    trainer = Trainer(TrainConfig(**SMALL, iterations=2, out_dir=str(out)))
+    history = trainer.train(progress=False)
+    trainer.close()
+    return out, history
+
+
+def test_ppo_iterations_have_finite_losses(trained):
+    out, history = trained
+    assert len(history) == 2
+    for stats in history:
+        for key in ("policy_loss", "value_loss", "kl", "reward", "learning_rate"):
+            assert np.isfinite(stats[key]), key
+    assert (out / CHECKPOINT_NAME).is_file() and json.loads((out / "history.json").read_text())
+
+
+def test_resume_restores_everything_exactly(trained, tmp_path):
+    out, _ = trained
+    first = Trainer(TrainConfig(**SMALL, iterations=2, out_dir=str(out)), resume=True)
+    state = first.state_dict()
+    assert first.iteration == 2
+    for name, tensor in first.actor_net.state_dict().items():
+        torch.testing.assert_close(tensor, torch.load(out / CHECKPOINT_NAME, weights_only=False)["actor"][name])
+    assert first.actor_net.norm.count.item() > 1  # the observation normalizer came back
+    first.train(iterations=1, progress=False)
+    assert first.iteration == 3 and [h["iteration"] for h in first.history] == [1, 2, 3]
+    assert first.history[-1]["learning_rate"] <= state["learning_rate"] * 1.5 ** 4  # no jump back to the initial lr
+    second = Trainer(TrainConfig(**SMALL, iterations=3, out_dir=str(out)), resume=True)
+    assert second.iteration == 3
+    assert second.learning_rate == first.learning_rate
+    optimizer_a = first.optimizer.state_dict()["state"]
+    optimizer_b = second.optimizer.state_dict()["state"]
+    for key in optimizer_a:
+        torch.testing.assert_close(optimizer_a[key]["exp_avg"], optimizer_b[key]["exp_avg"])
+    np.testing.assert_array_equal(first.sampler.probabilities(), second.sampler.probabilities())
+    assert first.sampler.state_dict()["episodes"] == second.sampler.state_dict()["episodes"]
+    first.close()
+    second.close()
+
+
+def test_missing_checkpoint_is_a_clear_error(tmp_path):
+    with pytest.raises(FileNotFoundError, match="no checkpoint"):
+        Trainer(TrainConfig(**SMALL, out_dir=str(tmp_path)), resume=True)
+
+
+def test_kl_adaptive_learning_rate():
+    assert adapt_learning_rate(1e-3, 0.05, 0.01, (1e-5, 1e-2)) == pytest.approx(1e-3 / 1.5)
+    assert adapt_learning_rate(1e-3, 0.001, 0.01, (1e-5, 1e-2)) == pytest.approx(1.5e-3)
+    assert adapt_learning_rate(1e-3, 0.01, 0.01, (1e-5, 1e-2)) == pytest.approx(1e-3)
+    assert adapt_learning_rate(1e-5, 1.0, 0.01, (1e-5, 1e-2)) == pytest.approx(1e-5)
+
+
+def test_running_norm_matches_batch_statistics():
+    norm = RunningNorm(3)
+    data = torch.randn(1000, 3, dtype=torch.float64) * torch.tensor([1.0, 2.0, 3.0]) + 5.0
+    for chunk in data.split(128):
+        norm.update(chunk)
+    torch.testing.assert_close(norm.mean, data.mean(0))
+    torch.testing.assert_close(norm.var, data.var(0, unbiased=False), rtol=1e-6, atol=1e-6)
+
+
+def test_actor_reads_long_horizon_through_the_encoder():
+    structure = {"current_target": slice(0, 98), "short_future_targets": slice(98, 294),
+                 "long_future_targets": slice(294, 784), "motion_anchor_ori_b": slice(784, 790),
+                 "prev_actions": slice(851, 880)}
+    actor = Actor(ActorLayout.from_structure(structure), 29, ModelConfig(actor_hidden=(16,)))
+    assert isinstance(actor.encoder, FutureMotionEncoder) and actor.layout.long_frames == 5
+    obs = torch.randn(2, 880)
+    loc, scale = actor(obs)
+    changed = obs.clone()
+    changed[:, 300] += 3.0  # a long-horizon target value
+    assert not torch.allclose(actor(changed)[0], loc)
+    without = Actor(ActorLayout.from_structure(structure), 29, ModelConfig(actor_hidden=(16,), use_future_encoder=False))
+    torch.testing.assert_close(without(changed)[0], without(obs)[0])  # w/o F.C. ignores the long horizon
+    assert scale.shape == (2, 29) and torch.all(scale == 1.0)
+
+
+def test_evaluate_and_export_replay(trained, tmp_path):
+    out, _ = trained
+    policy = CheckpointPolicy(out / CHECKPOINT_NAME)
+    results = evaluate(policy, clips=["stand"])
+    json_path, md_path = write_results(results, tmp_path)
+    loaded = json.loads(json_path.read_text())
+    assert set(loaded["mean"]) >= {"mpjpe", "mpjae", "mpjve", "mpipe", "mpive", "success_rate"}
+    assert "| stand |" in md_path.read_text()
+    baseline = evaluate(FeedforwardPolicy(), clips=["stand"])
+    assert baseline["per_clip"]["stand"]["steps"] > 0
+
+    onnxruntime = pytest.importorskip("onnxruntime")
+    from agents.export import export
+
+    onnx_path, manifest_path = export(out / CHECKPOINT_NAME, tmp_path / "export")
+    manifest = json.loads(manifest_path.read_text())
+    assert manifest["input"]["dim"] == 880 and manifest["output"]["joint_order"][0] == "left_hip_pitch_joint"
+    assert manifest["input"]["layout"]["long_future_targets"] == [294, 784]
+    session = onnxruntime.InferenceSession(str(onnx_path))
+    obs = np.random.default_rng(0).normal(size=(16, 880)).astype(np.float32) * 3
+    onnx_actions = session.run(None, {"policy": obs})[0]
+    with torch.no_grad():
+        torch_actions = policy.module(torch.as_tensor(obs)).numpy()
+    np.testing.assert_allclose(onnx_actions, torch_actions, atol=1e-5)
+
+
+def test_variant_switches_reach_env_and_model():
+    config = TrainConfig(**SMALL, variant="wo_fc")
+    assert config.model_config().use_future_encoder is False
+    assert config.env_config().command.include_long_horizon is False
+    assert TrainConfig(**SMALL, variant="wo_interact").env_config().command.include_interaction is False
+    with pytest.raises(ValueError, match="divisible"):
+        dataclasses.replace(config, minibatches=3)
