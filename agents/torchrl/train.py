@@ -70,6 +70,7 @@ class TrainConfig:
     out_dir: str = "runs/tracker"
     seed: int = 0
     torch_threads: int | None = None
+    tensorboard: bool = True
     model: ModelConfig = field(default_factory=ModelConfig)
 
     def __post_init__(self) -> None:
@@ -150,6 +151,7 @@ class Trainer:
         self.sampler = CurriculumSampler.from_clips(self.native.core.clips, curriculum)
         self.iteration = 0
         self.history: list[dict] = []
+        self._writer = None
         if resume:
             self.load(self.out_dir / CHECKPOINT_NAME)
         self.sampler.push_to(self.native)
@@ -212,6 +214,7 @@ class Trainer:
                              learning_rate=self.learning_rate)
                 start = time.perf_counter()
                 self.history.append(stats)
+                self._log_scalars(stats)
                 if bar is not None:
                     bar.update(1)
                     bar.set_postfix(sps=f"{stats['env_steps_per_s']:.0f}", reward=f"{stats['reward']:.3f}",
@@ -271,7 +274,17 @@ class Trainer:
         self.sampler.push_to(self.native)
         stats.update({k: float(v) for k, v in self.sampler.log_stats().items()
                       if isinstance(v, (int, float, np.number)) and not isinstance(v, bool)})
+        stats.update({f"reward_terms/{k}": v for k, v in self.native.drain_reward_terms().items()})
         return stats
+
+    def _log_scalars(self, stats: dict) -> None:
+        if self._writer is None and self.config.tensorboard:
+            from torch.utils.tensorboard import SummaryWriter
+
+            self._writer = SummaryWriter(str(self.out_dir / "tensorboard"), purge_step=self.iteration)
+        if self._writer is not None:
+            for key, value in stats.items():
+                self._writer.add_scalar(key if "/" in key else f"train/{key}", value, self.iteration)
 
     def _write_history(self) -> None:
         path = self.out_dir / "history.json"
@@ -281,4 +294,6 @@ class Trainer:
         os.replace(tmp, path)
 
     def close(self) -> None:
+        if self._writer is not None:
+            self._writer.close()
         self.env.close()

@@ -24,6 +24,7 @@ from zerowbc_envs.tasks.tracking.config import TrackingEnvConfig
 from zerowbc_envs.tasks.tracking.core import StepResult, TrackingCore
 from zerowbc_envs.tasks.tracking.env import action_space, observation_space, observation_structure
 from zerowbc_envs.tasks.tracking.rendering import OffscreenRenderer
+from zerowbc_envs.tasks.tracking.rewards import KERNEL_TERMS
 
 
 def _masked(values: dict[str, np.ndarray], mask: np.ndarray) -> dict[str, np.ndarray]:
@@ -67,6 +68,8 @@ class G1InteractiveTrackingVectorEnv(VectorEnv):
         self._rngs = [seeding.np_random()[0] for _ in range(num_envs)]
         self._autoreset = np.zeros(num_envs, dtype=bool)
         self._episode_log: list[dict[str, np.ndarray]] = []
+        self._term_sums = np.zeros(len(KERNEL_TERMS))
+        self._term_steps = 0
         self._renderer: OffscreenRenderer | None = None
 
     def reset(self, *, seed: int | list[int | None] | None = None, options: dict | None = None):
@@ -95,6 +98,8 @@ class G1InteractiveTrackingVectorEnv(VectorEnv):
         terminated = result.terminated & active
         truncated = result.truncated & active
         info = self._step_info(result, active, terminated, truncated)
+        self._term_sums += result.terms[active].sum(axis=0)
+        self._term_steps += int(active.sum())
         if resetting.any():
             info.update(self._reset_info(resetting))
         if self.autoreset_mode == AutoresetMode.NEXT_STEP:
@@ -128,6 +133,13 @@ class G1InteractiveTrackingVectorEnv(VectorEnv):
         if not log:
             return {}
         return {key: np.concatenate([entry[key] for entry in log]) for key in log[0]}
+
+    def drain_reward_terms(self) -> dict[str, float]:
+        """Mean raw value of every active reward term over the steps since the last call."""
+        means = self._term_sums / max(self._term_steps, 1)
+        self._term_sums[:] = 0.0
+        self._term_steps = 0
+        return {name: float(means[i]) for name, i in self.core.active_term_columns.items()}
 
     def set_sampling_weights(self, weights: np.ndarray) -> None:
         """Reset-sampling weights per clip (n_clips,) or per clip and start bin (n_clips, n_bins)."""
