@@ -5,9 +5,11 @@ from __future__ import annotations
 import importlib.util
 import json
 import math
+import subprocess
 
-import imageio.v2 as imageio
 import imageio.v3 as iio
+import imageio_ffmpeg
+import numpy as np
 import pytest
 
 from zerowbc_envs.cli import main
@@ -49,12 +51,21 @@ def test_demo_metrics_json(demo_dir):
 
 def test_demo_video_has_one_frame_per_step(demo_dir):
     report = json.loads((demo_dir / "stand_metrics.json").read_text())
-    with imageio.get_reader(demo_dir / "stand.mp4") as reader:
-        assert reader.get_meta_data()["fps"] == pytest.approx(50.0)
-        frames = [frame for frame in reader]
-    assert len(frames) == report["video_frames"] == report["episode_length"] + 1  # the reset frame, then each step
-    assert frames[0].shape == (*SIZE, 3)
-    assert frames[0].std() > 1.0  # a rendered scene, not a blank frame
+    video = demo_dir / "stand.mp4"
+    frames, seconds = imageio_ffmpeg.count_frames_and_secs(str(video))
+    assert frames == report["video_frames"] == report["episode_length"] + 1  # the reset frame, then each step
+    assert seconds == pytest.approx(frames / 50.0, abs=0.03)
+    first = first_frame(video)
+    assert first.shape == (*SIZE, 3)
+    assert first.std() > 1.0  # a rendered scene, not a blank frame
+
+
+def first_frame(video) -> np.ndarray:
+    """Decode frame 0 with imageio-ffmpeg's ffmpeg (its frame generator leaves pipes to the garbage collector)."""
+    command = [imageio_ffmpeg.get_ffmpeg_exe(), "-v", "error", "-i", str(video), "-frames:v", "1",
+               "-f", "rawvideo", "-pix_fmt", "rgb24", "-"]
+    raw = subprocess.run(command, capture_output=True, check=True).stdout
+    return np.frombuffer(raw, np.uint8).reshape(*SIZE, 3)
 
 
 def test_demo_plot_loads(demo_dir):
@@ -96,12 +107,16 @@ def test_unwritable_output_folder_is_an_error(tmp_path, capsys):
     assert "cannot write to output folder" in capsys.readouterr().err
 
 
-@pytest.mark.skipif(importlib.util.find_spec("agents") is not None, reason="the agents package exists")
-def test_policy_path_without_agents_package(tmp_path, capsys):
+def test_policy_path_that_cannot_be_loaded(tmp_path, capsys):
+    missing = tmp_path / "policy.pt"
     with pytest.raises(SystemExit) as raised:
-        main(["demo", "--clip", "stand", "--policy", str(tmp_path / "policy.pt"), "--out", str(tmp_path)])
+        main(["demo", "--clip", "stand", "--policy", str(missing), "--out", str(tmp_path / "out")])
     assert raised.value.code not in (0, None)
-    assert "agents package (issue 5)" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert str(missing) in err
+    if importlib.util.find_spec("agents") is None:
+        assert "agents package (issue 5)" in err
+    assert not (tmp_path / "out").exists()  # nothing written for a policy that does not load
 
 
 @pytest.mark.parametrize("size", ["96", "97x128", "0x128", "2000x128"])

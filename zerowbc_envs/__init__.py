@@ -2,9 +2,16 @@
 
 from __future__ import annotations
 
-import gymnasium as gym
+import os
 
-from zerowbc_envs.tasks.tracking.config import TrackingEnvConfig
+# MuJoCo picks its GL backend when its rendering module is first imported: on a machine without
+# a display, default to EGL so that offscreen rendering works headless (set MUJOCO_GL to override).
+if not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+    os.environ.setdefault("MUJOCO_GL", "egl")
+
+import gymnasium as gym  # noqa: E402
+
+from zerowbc_envs.tasks.tracking.config import TrackingEnvConfig  # noqa: E402
 
 __version__ = "0.1.0"
 

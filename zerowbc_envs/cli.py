@@ -47,7 +47,7 @@ from zerowbc_envs.motion.clip import MotionClip, MotionFormatError
 from zerowbc_envs.motion.difficulty import has_label, rating_for
 from zerowbc_envs.motion.formats import load_motion
 from zerowbc_envs.motion.library import MotionLibrary
-from zerowbc_envs.tasks.tracking.config import ResetNoiseConfig, TrackingEnvConfig
+from zerowbc_envs.tasks.tracking.config import ResetNoiseConfig, TrackingEnvConfig, ablation
 
 logger = logging.getLogger(__name__)
 
@@ -69,21 +69,6 @@ _NO_LOADER = "trained policies arrive with the agents package (issue 5); use --p
 
 class CLIError(Exception):
     """Bad input: reported as one line on stderr with exit status 2, without a traceback."""
-
-
-def use_headless_gl() -> None:
-    """Render offscreen with EGL unless MUJOCO_GL says otherwise.
-
-    MuJoCo reads MUJOCO_GL when its rendering module is first imported, which ``import
-    zerowbc_envs`` has already done; if it read another value, it is read again here.
-    """
-    os.environ.setdefault("MUJOCO_GL", "egl")
-    gl_context = sys.modules.get("mujoco.rendering.classic.gl_context")
-    if gl_context is not None and getattr(gl_context, "_MUJOCO_GL", None) != os.environ["MUJOCO_GL"].lower().strip():
-        importlib.reload(gl_context)
-
-
-use_headless_gl()
 
 
 # ---------------------------------------------------------------------------- input helpers
@@ -172,35 +157,45 @@ def write_png(path: Path, image: np.ndarray) -> None:
         iio.imwrite(tmp, image, extension=".png")
 
 
-def make_env(library: MotionLibrary, size: tuple[int, int], episode_length_s: float) -> gym.Env:
-    """The tracking env in ``rgb_array`` mode, starting exactly on the reference (no reset noise)."""
-    config = dataclasses.replace(TrackingEnvConfig(), reset_noise=ResetNoiseConfig(scale=0.0), render_size=size,
+def make_env(library: MotionLibrary, size: tuple[int, int], episode_length_s: float,
+             variant: str = "ours") -> gym.Env:
+    """The tracking env (the config of ``variant``) in ``rgb_array`` mode, starting exactly on the reference."""
+    config = dataclasses.replace(ablation(variant), reset_noise=ResetNoiseConfig(scale=0.0), render_size=size,
                                  episode_length_s=episode_length_s)
     return gym.make(TRACKING_ENV_ID, config=config, motions=library, render_mode="rgb_array",
                     max_episode_steps=config.max_episode_steps)
 
 
 # ---------------------------------------------------------------------------- policies
-Policy = Callable[[dict[str, np.ndarray]], np.ndarray]
+Policy = Callable[[gym.Env, dict[str, np.ndarray]], np.ndarray]  # (env, observation) -> action
 
 
-def load_policy(spec: str, env: gym.Env) -> Policy:
-    """``"feedforward"``: the env's reference-feedforward baseline. A path: a trained policy.
+def feedforward(env: gym.Env, observation: dict[str, np.ndarray]) -> np.ndarray:
+    """The reference-feedforward baseline: PD-track the next reference frame's joint angles."""
+    return env.unwrapped.reference_action()
 
-    A trained policy is loaded by ``agents.load_policy(path, env)`` (an observation -> action
-    callable) once the agents package provides it; until then a path is an error.
+
+def policy_label(policy: Policy) -> str:
+    return "reference-feedforward baseline" if policy is feedforward else f"policy {getattr(policy, 'name', '?')}"
+
+
+def load_policy(spec: str) -> Policy:
+    """``"feedforward"``, or the path of a checkpoint read by ``agents.policies.load_policy``.
+
+    A checkpoint's ``variant`` attribute (an :func:`ablation` name) selects the env config it was
+    trained with. Without the agents package a path is an error.
     """
     if spec == "feedforward":
-        base = env.unwrapped
-        return lambda obs: base.reference_action()
-    if importlib.util.find_spec("agents") is None:
+        return feedforward
+    if importlib.util.find_spec("agents") is None or importlib.util.find_spec("agents.policies") is None:
         raise CLIError(f"cannot load policy {spec!r}: {_NO_LOADER}")
-    loader = getattr(importlib.import_module("agents"), "load_policy", None)
+    loader = getattr(importlib.import_module("agents.policies"), "load_policy", None)
     if loader is None:
-        raise CLIError(f"cannot load policy {spec!r}: the agents package has no load_policy(path, env) yet")
-    if not Path(spec).exists():
-        raise CLIError(f"policy file not found: {spec}")
-    return loader(spec, env)
+        raise CLIError(f"cannot load policy {spec!r}: {_NO_LOADER}")
+    try:
+        return loader(spec)
+    except Exception as error:  # a user's file: missing, not a checkpoint, corrupt (torch and pickle errors vary)
+        raise CLIError(f"cannot load policy {spec!r}: {type(error).__name__}: {error}") from error
 
 
 # ---------------------------------------------------------------------------- demo
@@ -245,7 +240,7 @@ def rollout(env: gym.Env, policy: Policy, clip: str, seed: int, writer, inset: b
     writer.append_data(frame())
     frames, total, series = 1, 0.0, []
     while True:
-        obs, reward, terminated, truncated, info = env.step(policy(obs))
+        obs, reward, terminated, truncated, info = env.step(policy(env, obs))
         writer.append_data(frame())
         frames += 1
         total += reward
@@ -270,7 +265,7 @@ def rollout(env: gym.Env, policy: Policy, clip: str, seed: int, writer, inset: b
     )
 
 
-def plot_errors(path: Path, result: Rollout, policy_name: str, horizon_s: float) -> None:
+def plot_errors(path: Path, result: Rollout, policy_label: str, horizon_s: float) -> None:
     """Four stacked panels (MPJPE, MPIPE, MPJAE, MPIVE) over time, the termination marked."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
@@ -280,8 +275,7 @@ def plot_errors(path: Path, result: Rollout, policy_name: str, horizon_s: float)
     axes = fig.subplots(len(PLOTTED_METRICS), 1, sharex=True)
     outcome = (f"terminated at {result.times[-1]:.2f} s ({result.termination_cause})" if result.terminated
                else f"no termination ({result.end_reason.replace('_', ' ')} at {result.times[-1]:.2f} s)")
-    who = "reference-feedforward baseline" if policy_name == "feedforward" else policy_name
-    fig.suptitle(f"{result.clip}: {who}, {outcome}")
+    fig.suptitle(f"{result.clip}: {policy_label}, {outcome}")
     for ax, (key, label, unit) in zip(axes, PLOTTED_METRICS):
         values = result.metrics[key]
         ax.plot(result.times, values, color="tab:blue", lw=1.5, label=f"{label} (mean {values.mean():.3g} {unit})")
@@ -307,9 +301,10 @@ def package_versions() -> dict[str, str | None]:
     return versions
 
 
-def config_summary(config: TrackingEnvConfig, motions: str) -> dict[str, Any]:
+def config_summary(config: TrackingEnvConfig, motions: str, variant: str) -> dict[str, Any]:
     return {
         "env_id": TRACKING_ENV_ID,
+        "variant": variant,
         "motions": motions,
         "physics_dt": config.physics_dt,
         "control_dt": config.control_dt,
@@ -333,7 +328,8 @@ def demo_clip(env: gym.Env, policy: Policy, args: argparse.Namespace, clip: str,
     base = env.unwrapped
     fps = round(1.0 / base.config.control_dt)
     video, plot, report = out / f"{clip}.mp4", out / f"{clip}_errors.png", out / f"{clip}_metrics.json"
-    logger.info("tracking %s with the %s policy (seed %d)", clip, args.policy, args.seed)
+    label = policy_label(policy)
+    logger.info("tracking %s with %s (seed %d)", clip, label, args.seed)
     with atomic_path(video) as tmp:
         writer = imageio.get_writer(tmp, format="FFMPEG", fps=fps, codec="libx264", quality=7,
                                     pixelformat="yuv420p", macro_block_size=2, ffmpeg_log_level="error")
@@ -342,7 +338,7 @@ def demo_clip(env: gym.Env, policy: Policy, args: argparse.Namespace, clip: str,
         finally:
             writer.close()
     horizon = min(result.reference_seconds, args.seconds or math.inf)
-    plot_errors(plot, result, args.policy, horizon)
+    plot_errors(plot, result, label, horizon)
     means = {name: float(values.mean()) for name, values in result.metrics.items()}
     summary = {
         "clip": clip,
@@ -361,7 +357,7 @@ def demo_clip(env: gym.Env, policy: Policy, args: argparse.Namespace, clip: str,
         "files": {"video": video.name, "plot": plot.name, "metrics": report.name},
         "video_fps": fps,
         "video_frames": result.video_frames,
-        "config": config_summary(base.config, motions),
+        "config": config_summary(base.config, motions, getattr(policy, "variant", "ours")),
         "versions": package_versions(),
     }
     write_json(report, summary)
@@ -387,11 +383,11 @@ def summary_table(rows: Sequence[dict[str, Any]]) -> str:
 def cmd_demo(args: argparse.Namespace) -> int:
     library = load_library(args.motions)
     clips = select_clips(library, args.clip, args.all)
+    policy = load_policy(args.policy)
     out = writable_folder(args.out)
     longest_s = max(library[name].num_frames / library.fps for name in clips)
-    env = make_env(library, args.size, args.seconds or longest_s + 1.0)
+    env = make_env(library, args.size, args.seconds or longest_s + 1.0, getattr(policy, "variant", "ours"))
     try:
-        policy = load_policy(args.policy, env)
         motions = str(args.motions) if args.motions else "builtin"
         rows = [demo_clip(env, policy, args, clip, out, motions) for clip in clips]
     finally:

@@ -281,6 +281,8 @@ def _add_camera(spec: mujoco.MjSpec) -> None:
 
 
 def _add_floor_and_light(spec: mujoco.MjSpec) -> None:
+    spec.add_texture(name="sky", type=mujoco.mjtTexture.mjTEXTURE_SKYBOX, builtin=mujoco.mjtBuiltin.mjBUILTIN_GRADIENT,
+                     width=256, height=1536, rgb1=(0.45, 0.6, 0.78), rgb2=(0.05, 0.07, 0.1))
     texture = spec.add_texture(name="grid", type=mujoco.mjtTexture.mjTEXTURE_2D,
                                builtin=mujoco.mjtBuiltin.mjBUILTIN_CHECKER, width=256, height=256,
                                rgb1=(0.25, 0.3, 0.35), rgb2=(0.18, 0.22, 0.26))
