@@ -179,21 +179,28 @@ def policy_label(policy: Policy) -> str:
     return "reference-feedforward baseline" if policy is feedforward else f"policy {getattr(policy, 'name', '?')}"
 
 
+# The agents package registers its checkpoint loader here (zerowbc_envs never imports agents).
+_POLICY_LOADER: Callable[[str], Policy] | None = None
+
+
+def register_policy_loader(loader: Callable[[str], Policy]) -> None:
+    """Let a higher layer (``agents.cli``) teach ``--policy PATH`` to load its checkpoints."""
+    global _POLICY_LOADER
+    _POLICY_LOADER = loader
+
+
 def load_policy(spec: str) -> Policy:
-    """``"feedforward"``, or the path of a checkpoint read by ``agents.policies.load_policy``.
+    """``"feedforward"``, or the path of a checkpoint read by the registered loader.
 
     A checkpoint's ``variant`` attribute (an :func:`ablation` name) selects the env config it was
-    trained with. Without the agents package a path is an error.
+    trained with. Without a registered loader (the agents package) a path is an error.
     """
     if spec == "feedforward":
         return feedforward
-    if importlib.util.find_spec("agents") is None or importlib.util.find_spec("agents.policies") is None:
-        raise CLIError(f"cannot load policy {spec!r}: {_NO_LOADER}")
-    loader = getattr(importlib.import_module("agents.policies"), "load_policy", None)
-    if loader is None:
+    if _POLICY_LOADER is None:
         raise CLIError(f"cannot load policy {spec!r}: {_NO_LOADER}")
     try:
-        return loader(spec)
+        return _POLICY_LOADER(spec)
     except Exception as error:  # a user's file: missing, not a checkpoint, corrupt (torch and pickle errors vary)
         raise CLIError(f"cannot load policy {spec!r}: {type(error).__name__}: {error}") from error
 
@@ -491,8 +498,8 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    parser = build_parser()
+def main(argv: Sequence[str] | None = None, parser: argparse.ArgumentParser | None = None) -> int:
+    parser = parser or build_parser()
     argv = list(sys.argv[1:] if argv is None else argv)
     args = parser.parse_args(argv)
     if args.command is None:

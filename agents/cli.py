@@ -1,0 +1,112 @@
+"""The ``zerowbc`` command: the environment's commands (demo, motions, render-camera) plus train,
+evaluate and export. It lives here because it joins both layers: agents may import zerowbc_envs,
+never the reverse.
+
+    zerowbc train --out-dir runs/tracker --iterations 2000 --num-envs 64 [--variant wo_fc] [--resume]
+    zerowbc evaluate --policy runs/tracker/checkpoint.pt --out runs/tracker/eval [--videos]
+    zerowbc export --policy runs/tracker/checkpoint.pt --out runs/tracker/export
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import logging
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+from zerowbc_envs import cli as env_cli
+
+logger = logging.getLogger(__name__)
+
+
+def _load_policy(spec: str):
+    from agents.policies import load_policy
+
+    return load_policy(spec)
+
+
+def _train_overrides(args: argparse.Namespace) -> dict:
+    from agents.torchrl.train import TrainConfig
+
+    names = {f.name for f in dataclasses.fields(TrainConfig)}
+    return {k: v for k, v in vars(args).items() if k in names and v is not None}
+
+
+def cmd_train(args: argparse.Namespace) -> int:
+    from agents.torchrl.train import TrainConfig, Trainer
+
+    config = TrainConfig(**_train_overrides(args))
+    trainer = Trainer(config, resume=args.resume)
+    logger.info("training %s from iteration %d to %d in %s", config.variant, trainer.iteration,
+                config.iterations, config.out_dir)
+    try:
+        trainer.train(progress=not args.quiet)
+    finally:
+        trainer.close()
+    return 0
+
+
+def cmd_evaluate(args: argparse.Namespace) -> int:
+    from agents.evaluate import evaluate, to_markdown, write_results
+
+    policy = env_cli.load_policy(args.policy)
+    if policy is env_cli.feedforward:
+        from agents.policies import FeedforwardPolicy
+
+        policy = FeedforwardPolicy()
+    results = evaluate(policy, motions=args.motions, clips=args.clip, seed=args.seed,
+                       video_dir=Path(args.out) / "videos" if args.videos else None)
+    json_path, _ = write_results(results, args.out)
+    print(to_markdown(results))
+    print(f"written: {json_path}")
+    return 0
+
+
+def cmd_export(args: argparse.Namespace) -> int:
+    from agents.export import export
+
+    onnx_path, manifest_path = export(args.policy, args.out)
+    print(f"written: {onnx_path}, {manifest_path}")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = env_cli.build_parser()
+    commands = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+
+    train = commands.add_parser("train", help="train the asymmetric PPO tracker (TorchRL); checkpoints and resumes")
+    train.add_argument("--out-dir", dest="out_dir", help="run folder (checkpoint.pt, history.json, tensorboard/)")
+    train.add_argument("--variant", choices=["ours", "wo_curr", "wo_as", "wo_fc", "wo_interact", "general"])
+    train.add_argument("--motions", help="'builtin', a motion file or a folder")
+    for name, kind in (("iterations", int), ("num_envs", int), ("steps_per_env", int), ("epochs", int),
+                       ("minibatches", int), ("learning_rate", float), ("entropy", float), ("seed", int),
+                       ("checkpoint_every", int), ("torch_threads", int)):
+        train.add_argument(f"--{name.replace('_', '-')}", dest=name, type=kind)
+    train.add_argument("--resume", action="store_true", help="continue the run in --out-dir exactly")
+    train.set_defaults(run=cmd_train)
+
+    evaluate = commands.add_parser("evaluate", help="run a policy deterministically over a motion set")
+    evaluate.add_argument("--policy", default="feedforward", help="'feedforward' or a checkpoint path")
+    evaluate.add_argument("--motions", default="builtin")
+    evaluate.add_argument("--clip", action="append", help="evaluate only this clip (repeatable)")
+    evaluate.add_argument("--seed", type=int, default=0)
+    evaluate.add_argument("--out", default="outputs/evaluation")
+    evaluate.add_argument("--videos", action="store_true", help="also write one video per clip")
+    evaluate.set_defaults(run=cmd_evaluate)
+
+    export = commands.add_parser("export", help="write policy.onnx and its layout manifest policy.json")
+    export.add_argument("--policy", required=True, help="checkpoint path")
+    export.add_argument("--out", default="outputs/export")
+    export.set_defaults(run=cmd_export)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    env_cli.register_policy_loader(_load_policy)
+    return env_cli.main(argv, parser=build_parser())
+
+
+if __name__ == "__main__":
+    sys.exit(main())

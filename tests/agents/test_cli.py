@@ -1,0 +1,30 @@
+"""`zerowbc train / evaluate / export` and `demo --policy` end to end, on a tiny budget."""
+
+from __future__ import annotations
+
+import json
+
+from agents.cli import main
+
+
+def test_train_evaluate_export_and_demo_with_the_policy(tmp_path):
+    run = tmp_path / "run"
+    assert main(["-q", "train", "--out-dir", str(run), "--iterations", "1", "--num-envs", "4",
+                 "--steps-per-env", "8", "--minibatches", "2", "--epochs", "1", "--checkpoint-every", "1"]) == 0
+    checkpoint = run / "checkpoint.pt"
+    assert checkpoint.is_file()
+    assert main(["-q", "train", "--out-dir", str(run), "--iterations", "2", "--num-envs", "4",
+                 "--steps-per-env", "8", "--minibatches", "2", "--epochs", "1", "--resume"]) == 0
+    assert [h["iteration"] for h in json.loads((run / "history.json").read_text())] == [1, 2]
+
+    assert main(["evaluate", "--policy", str(checkpoint), "--clip", "stand", "--out", str(tmp_path / "eval")]) == 0
+    results = json.loads((tmp_path / "eval" / "evaluation.json").read_text())
+    assert list(results["per_clip"]) == ["stand"] and "mpipe" in results["mean"]
+
+    assert main(["export", "--policy", str(checkpoint), "--out", str(tmp_path / "export")]) == 0
+    assert (tmp_path / "export" / "policy.onnx").stat().st_size > 0
+
+    assert main(["-q", "demo", "--clip", "stand", "--seconds", "0.2", "--size", "64x96", "--policy", str(checkpoint),
+                 "--out", str(tmp_path / "demo")]) == 0
+    report = json.loads((tmp_path / "demo" / "stand_metrics.json").read_text())
+    assert report["policy"] != "feedforward"
