@@ -64,20 +64,40 @@ def mlp(sizes: list[int], activation=nn.ELU) -> nn.Sequential:
     return nn.Sequential(*layers)
 
 
+class TemporalConv(nn.Module):
+    """A 1-D convolution over time with 'same' zero padding, computed as one matrix product.
+
+    Equivalent to ``nn.Conv1d(in, out, kernel, padding=kernel // 2)`` on (B, T, C) inputs; for the
+    five-frame sequences here, stacking the shifted frames and using a Linear layer is an order of
+    magnitude faster on CPUs than the convolution kernels (measured on this project's 2-core CPU).
+    """
+
+    def __init__(self, in_channels: int, out_channels: int, kernel: int) -> None:
+        super().__init__()
+        if kernel % 2 != 1:
+            raise ValueError(f"kernel must be odd for 'same' padding, got {kernel}")
+        self.kernel = kernel
+        self.linear = nn.Linear(kernel * in_channels, out_channels)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        frames = x.shape[1]
+        pad = self.kernel // 2
+        padded = nn.functional.pad(x, (0, 0, pad, pad))
+        windows = torch.cat([padded[:, i:i + frames] for i in range(self.kernel)], dim=-1)
+        return self.linear(windows)
+
+
 class FutureMotionEncoder(nn.Module):
-    """(B, K, 98) long-horizon targets -> (B, out): two 1-D convolutions over the K future frames."""
+    """(B, K, 98) long-horizon targets -> (B, out): two temporal convolutions over the K future frames."""
 
     def __init__(self, num_frames: int, channels: int, kernel: int, out: int) -> None:
         super().__init__()
-        padding = kernel // 2
-        self.conv = nn.Sequential(
-            nn.Conv1d(TARGET_DIM, channels, kernel, padding=padding), nn.ELU(),
-            nn.Conv1d(channels, channels, kernel, padding=padding), nn.ELU(),
-        )
+        self.conv1 = TemporalConv(TARGET_DIM, channels, kernel)
+        self.conv2 = TemporalConv(channels, channels, kernel)
         self.head = nn.Linear(channels * num_frames, out)
 
     def forward(self, targets: torch.Tensor) -> torch.Tensor:
-        features = self.conv(targets.transpose(1, 2))  # Conv1d wants (B, channels=98, time)
+        features = nn.functional.elu(self.conv2(nn.functional.elu(self.conv1(targets))))
         return nn.functional.elu(self.head(features.flatten(1)))
 
 

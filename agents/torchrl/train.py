@@ -197,7 +197,7 @@ class Trainer:
         frames = cfg.num_envs * cfg.steps_per_env
         collector = Collector(self.env, self.actor, frames_per_batch=frames,
                               total_frames=frames * max(target - self.iteration, 0),
-                              auto_register_policy_transforms=False)
+                              auto_register_policy_transforms=False, use_buffers=True)
         bar = None
         if progress:
             from tqdm import tqdm

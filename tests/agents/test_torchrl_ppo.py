@@ -130,3 +130,17 @@ def test_variant_switches_reach_env_and_model():
     assert TrainConfig(**SMALL, variant="wo_interact").env_config().command.include_interaction is False
     with pytest.raises(ValueError, match="divisible"):
         dataclasses.replace(config, minibatches=3)
+
+
+def test_temporal_conv_equals_conv1d():
+    from agents.torchrl.models import TemporalConv
+
+    torch.manual_seed(0)
+    ours = TemporalConv(6, 4, 3)
+    reference = torch.nn.Conv1d(6, 4, 3, padding=1)
+    with torch.no_grad():
+        # Conv1d weight (out, in, k) -> our Linear over [x(t-1), x(t), x(t+1)] blocks.
+        ours.linear.weight.copy_(reference.weight.permute(0, 2, 1).reshape(4, -1))
+        ours.linear.bias.copy_(reference.bias)
+    x = torch.randn(2, 5, 6)
+    torch.testing.assert_close(ours(x), reference(x.transpose(1, 2)).transpose(1, 2))
