@@ -97,7 +97,9 @@ class CurriculumCallback(BaseCallback):
         self._push()
 
     def _on_step(self) -> bool:
-        self.sampler.ingest_info(self.locals["infos"])
+        finished = [info for info in self.locals["infos"] if "motion_episode" in info]
+        if finished:
+            self.sampler.ingest_info(finished)
         return True
 
     def _on_rollout_end(self) -> None:

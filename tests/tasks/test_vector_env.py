@@ -109,3 +109,12 @@ def test_disabled_autoreset_leaves_resets_to_the_caller(clips):
     assert np.all(reward != 0)
     env.reset(options={"reset_mask": np.array([True, False])})
     assert env.core.step_count.tolist() == [0, 6]
+
+
+def test_partial_reset_leaves_other_random_streams_alone(clips):
+    env = G1InteractiveTrackingVectorEnv(3, NOISY, motions=clips)
+    env.reset(seed=0)
+    before = [rng.bit_generator.state for rng in env._rngs]
+    env.reset(options={"reset_mask": np.array([False, True, False])})
+    after = [rng.bit_generator.state for rng in env._rngs]
+    assert after[0] == before[0] and after[2] == before[2] and after[1] != before[1]

@@ -307,15 +307,21 @@ class TrackingCore:
             out[:, layout["terms"]], out[:, layout["metrics"]], flags, self.active_term_columns)
 
     # ------------------------------------------------------------------ observations
-    def observe(self, rngs: list[np.random.Generator] | None = None) -> dict[str, np.ndarray]:
-        """Observations of the current state of every environment (metrics are not accumulated)."""
-        return self._observation(self._run_kernel(np.zeros(self.num_envs, dtype=bool))[0], rngs)
+    def observe(self, rngs: list[np.random.Generator] | None = None,
+                env_ids: np.ndarray | None = None) -> dict[str, np.ndarray]:
+        """Observations of the current state of every environment (metrics are not accumulated).
 
-    def _observation(self, obs: np.ndarray, rngs) -> dict[str, np.ndarray]:
+        Observation noise is drawn only for ``env_ids`` (all when None), so that a partial reset
+        does not consume the random streams of the environments it leaves alone.
+        """
+        return self._observation(self._run_kernel(np.zeros(self.num_envs, dtype=bool))[0], rngs, env_ids)
+
+    def _observation(self, obs: np.ndarray, rngs, env_ids: np.ndarray | None = None) -> dict[str, np.ndarray]:
         policy = obs[:, self.output_layout["policy"]]
         if rngs is not None and self.config.observation_noise.enabled:
-            policy = policy + np.stack([rngs[i].uniform(-1.0, 1.0, self.policy_dim) * self.obs_noise_scale
-                                        for i in range(self.num_envs)]).astype(np.float32)
+            ids = range(self.num_envs) if env_ids is None else env_ids
+            for i in ids:
+                policy[i] += (rngs[i].uniform(-1.0, 1.0, self.policy_dim) * self.obs_noise_scale).astype(np.float32)
         return {"policy": policy, "critic": obs[:, self.output_layout["critic"]]}
 
     def _run_kernel(self, active: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:

@@ -84,7 +84,7 @@ class G1InteractiveTrackingVectorEnv(VectorEnv):
         env_ids = np.flatnonzero(mask)
         self.core.reset_envs(env_ids, self._rngs)
         self._autoreset[env_ids] = False
-        obs = self.core.observe(rngs=self._rngs)
+        obs = self.core.observe(rngs=self._rngs, env_ids=env_ids)
         return obs, self._reset_info(mask)
 
     def step(self, actions):
