@@ -9,8 +9,6 @@ termination) and the fraction of the clip completed.
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -19,6 +17,7 @@ from agents.policies import CheckpointPolicy, Policy
 from zerowbc_envs.metrics import METRIC_NAMES
 from zerowbc_envs.tasks.tracking.config import ResetNoiseConfig, TrackingEnvConfig, ablation
 from zerowbc_envs.tasks.tracking.env import G1InteractiveTrackingEnv
+from zerowbc_envs.utils.atomic import atomic_path, atomic_write_text
 
 
 def evaluation_config(policy: Policy, motions: str = "builtin", render_size=(360, 480)) -> TrackingEnvConfig:
@@ -67,16 +66,8 @@ def evaluate(policy: Policy, motions: str = "builtin", clips: list[str] | None =
 def write_video(path: Path, frames: list[np.ndarray], fps: int) -> None:
     import imageio.v2 as imageio
 
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=".mp4")
-    os.close(fd)
-    try:
+    with atomic_path(path) as tmp:
         imageio.mimwrite(tmp, frames, fps=fps, macro_block_size=1)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
 
 
 def to_markdown(results: dict) -> str:
@@ -97,11 +88,6 @@ def write_results(results: dict, out_dir: str | Path, stem: str = "evaluation") 
     out_dir.mkdir(parents=True, exist_ok=True)
     paths = []
     for suffix, text in (("json", json.dumps(results, indent=2)), ("md", to_markdown(results))):
-        path = out_dir / f"{stem}.{suffix}"
-        fd, tmp = tempfile.mkstemp(dir=out_dir, prefix=f".{stem}.", suffix=".tmp")
-        with os.fdopen(fd, "w") as handle:
-            handle.write(text)
-        os.replace(tmp, path)
-        paths.append(path)
+        paths.append(atomic_write_text(out_dir / f"{stem}.{suffix}", text))
     return paths[0], paths[1]
 

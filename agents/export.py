@@ -21,17 +21,10 @@ from agents.policies import CheckpointPolicy
 from zerowbc_envs.robots import g1
 from zerowbc_envs.robots.g1_data import default_joint_pos
 from zerowbc_envs.tasks.tracking.config import TrackingEnvConfig
+from zerowbc_envs.utils.atomic import atomic_write_bytes
 
 OBS_NAME = "policy"
 ACTION_NAME = "action"
-
-
-def _atomic_write_bytes(path: Path, data: bytes) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    with os.fdopen(fd, "wb") as handle:
-        handle.write(data)
-    os.replace(tmp, path)
 
 
 def manifest(policy: CheckpointPolicy, onnx_bytes: bytes) -> dict:
@@ -69,6 +62,6 @@ def export(checkpoint: str | Path, out_dir: str | Path) -> tuple[Path, Path]:
     finally:
         os.unlink(tmp)
     onnx_path, manifest_path = out_dir / "policy.onnx", out_dir / "policy.json"
-    _atomic_write_bytes(onnx_path, data)
-    _atomic_write_bytes(manifest_path, json.dumps(manifest(policy, data), indent=2).encode())
+    atomic_write_bytes(onnx_path, data)
+    atomic_write_bytes(manifest_path, json.dumps(manifest(policy, data), indent=2).encode())
     return onnx_path, manifest_path

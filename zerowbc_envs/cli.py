@@ -23,7 +23,6 @@ that termination as the baseline's result.
 from __future__ import annotations
 
 import argparse
-import contextlib
 import dataclasses
 import importlib
 import importlib.metadata
@@ -35,7 +34,7 @@ import os
 import platform
 import sys
 import tempfile
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -48,6 +47,7 @@ from zerowbc_envs.motion.difficulty import has_label, rating_for
 from zerowbc_envs.motion.formats import load_motion
 from zerowbc_envs.motion.library import MotionLibrary
 from zerowbc_envs.tasks.tracking.config import ResetNoiseConfig, TrackingEnvConfig, ablation
+from zerowbc_envs.utils.atomic import atomic_path
 
 logger = logging.getLogger(__name__)
 
@@ -128,21 +128,6 @@ def writable_folder(folder: str | os.PathLike) -> Path:
     except OSError as error:
         raise CLIError(f"cannot write to output folder {folder}: {error.strerror or error}") from error
     return folder
-
-
-@contextlib.contextmanager
-def atomic_path(path: Path) -> Iterator[Path]:
-    """Yield a temporary path beside ``path`` (same suffix); rename it onto ``path`` if the block succeeds."""
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=path.suffix)
-    os.close(fd)
-    try:
-        yield Path(tmp)
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
-    except BaseException:
-        with contextlib.suppress(FileNotFoundError):
-            os.unlink(tmp)
-        raise
 
 
 def write_json(path: Path, payload: dict[str, Any]) -> None:

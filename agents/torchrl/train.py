@@ -13,8 +13,6 @@ from __future__ import annotations
 import dataclasses
 import json
 import logging
-import os
-import tempfile
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -38,6 +36,7 @@ from zerowbc_envs.tasks.tracking.config import (
     ablation,
 )
 from zerowbc_envs.tasks.tracking.vector_env import G1InteractiveTrackingVectorEnv
+from zerowbc_envs.utils.atomic import atomic_path, atomic_write_text
 
 logger = logging.getLogger(__name__)
 CHECKPOINT_NAME = "checkpoint.pt"
@@ -104,16 +103,8 @@ def build_modules(structure: dict, action_dim: int, critic_dim: int, config: Mod
 
 
 def atomic_torch_save(obj, path: Path) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    os.close(fd)
-    try:
+    with atomic_path(path) as tmp:
         torch.save(obj, tmp)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
 
 
 def adapt_learning_rate(lr: float, kl: float, target: float, bounds: tuple[float, float]) -> float:
@@ -287,11 +278,7 @@ class Trainer:
                 self._writer.add_scalar(key if "/" in key else f"train/{key}", value, self.iteration)
 
     def _write_history(self) -> None:
-        path = self.out_dir / "history.json"
-        fd, tmp = tempfile.mkstemp(dir=self.out_dir, prefix=".history.", suffix=".tmp")
-        with os.fdopen(fd, "w") as handle:
-            json.dump(self.history, handle)
-        os.replace(tmp, path)
+        atomic_write_text(self.out_dir / "history.json", json.dumps(self.history))
 
     def close(self) -> None:
         if self._writer is not None:

@@ -24,7 +24,6 @@ import json
 import logging
 import os
 import sys
-import tempfile
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -35,6 +34,7 @@ from tqdm import tqdm
 from generation.retarget.ik import Retargeter
 from generation.retarget.mapping import RetargetConfig
 from generation.retarget.report import format_markdown, quality_report
+from zerowbc_envs.utils.atomic import atomic_write_text
 
 logger = logging.getLogger(__name__)
 
@@ -86,20 +86,6 @@ def discover(input_dir: Path, output_dir: Path, fmt: str = "auto") -> list[Input
 
     loader = {"smpl": formats.load_smpl_motion, "amass": formats.load_amass, "auto": formats.load_smpl}[fmt]
     return _npz_items(input_dir, output_dir, loader)
-
-
-def _write_text(path: Path, text: str) -> None:
-    """Write ``text`` atomically (temporary file in the same folder, then rename)."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as handle:
-            handle.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
 
 
 @dataclass
@@ -158,8 +144,8 @@ def write_reports(output_dir: Path, summary: BatchSummary, input_dir: Path, fmt:
         "quality": summary.quality, "clips": summary.clips,
     }
     md_path, json_path = output_dir / f"{REPORT_STEM}.md", output_dir / f"{REPORT_STEM}.json"
-    _write_text(md_path, markdown)
-    _write_text(json_path, json.dumps(payload, indent=2, sort_keys=True, default=str))
+    atomic_write_text(md_path, markdown)
+    atomic_write_text(json_path, json.dumps(payload, indent=2, sort_keys=True, default=str))
     return md_path, json_path
 
 

@@ -38,13 +38,12 @@ from __future__ import annotations
 import csv
 import math
 import os
-import tempfile
 import zipfile
 import zlib
-from collections.abc import Callable, Iterator, Mapping
+from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Any, BinaryIO, NamedTuple
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -52,6 +51,7 @@ from generation.smpl import skeleton
 from generation.smpl.motion import Y_UP_TO_Z_UP, JointMotion, SMPLFormatError, SMPLMotion
 from zerowbc_envs.motion.resample import lerp_frames, resample_times, slerp_frames
 from zerowbc_envs.utils import rotations as rot
+from zerowbc_envs.utils.atomic import atomic_write
 
 SMPL_FORMAT = "zerowbc-smpl"
 SMPL_FORMAT_VERSION = 1
@@ -231,21 +231,6 @@ def _build(path: Path, fmt: str, **fields: Any) -> SMPLMotion:
     return motion
 
 
-def _atomic_write(path: Path, write: Callable[[BinaryIO], None]) -> Path:
-    """Write through a temporary file in the same folder, then rename (no half-written files)."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=f"{path.suffix}.tmp")
-    try:
-        with os.fdopen(fd, "wb") as handle:
-            write(handle)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-    return path
-
-
 # ---------------------------------------------------------------------------- ZeroWBC SMPL .npz
 def save_smpl_motion(motion: SMPLMotion, path: str | os.PathLike) -> Path:
     """Write ``motion`` as a ZeroWBC SMPL ``.npz`` (float64 arrays, atomically)."""
@@ -261,7 +246,7 @@ def save_smpl_motion(motion: SMPLMotion, path: str | os.PathLike) -> Path:
     }
     if motion.betas is not None:
         arrays["betas"] = motion.betas
-    return _atomic_write(path, lambda handle: np.savez_compressed(handle, **arrays))
+    return atomic_write(path, lambda handle: np.savez_compressed(handle, **arrays))
 
 
 def load_smpl_motion(path: str | os.PathLike) -> SMPLMotion:

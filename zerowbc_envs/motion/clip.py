@@ -35,13 +35,13 @@ robot's own kinematics.
 from __future__ import annotations
 
 import os
-import tempfile
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 
 import numpy as np
 
 from zerowbc_envs.robots.g1 import INTERACTION_KEYS, JOINT_NAMES
+from zerowbc_envs.utils.atomic import atomic_write
 
 FORMAT_VERSION = 1
 N_JOINTS = len(JOINT_NAMES)
@@ -181,17 +181,8 @@ class MotionClip:
         path = Path(path)
         if path.suffix != ".npz":
             raise ValueError(f"motion clips are saved as .npz, got {path}")
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=".npz.tmp")
-        try:
-            with os.fdopen(fd, "wb") as handle:
-                np.savez_compressed(handle, **self.to_arrays())
-            os.replace(tmp, path)
-        except BaseException:
-            if os.path.exists(tmp):
-                os.unlink(tmp)
-            raise
-        return path
+        arrays = self.to_arrays()
+        return atomic_write(path, lambda handle: np.savez_compressed(handle, **arrays))
 
     @classmethod
     def load(cls, path: str | os.PathLike) -> MotionClip:

@@ -30,11 +30,10 @@ from __future__ import annotations
 import io
 import os
 import pickle
-import tempfile
 import zipfile
-from collections.abc import Callable, Mapping
+from collections.abc import Mapping
 from pathlib import Path
-from typing import Any, BinaryIO
+from typing import Any
 
 import mujoco
 import numpy as np
@@ -50,6 +49,7 @@ from zerowbc_envs.motion.kinematics import (
 )
 from zerowbc_envs.robots.g1 import ROOT_BODY
 from zerowbc_envs.robots.g1_data import JOINT_NAMES, LEGACY_JOINT_NAMES
+from zerowbc_envs.utils.atomic import atomic_write
 from zerowbc_envs.utils.rotations import quat_rotate_inverse, quat_wxyz_to_xyzw, quat_xyzw_to_wxyz
 
 SUPPORTED_SUFFIXES: tuple[str, ...] = (".npz", ".csv", ".pkl", ".pickle")
@@ -129,21 +129,6 @@ def _build(path: Path, fmt: str, fps: float, joint_pos: np.ndarray, root_pos: np
 
 
 # ---------------------------------------------------------------------------- io helpers
-def _atomic_write(path: Path, write: Callable[[BinaryIO], None]) -> Path:
-    """Write through a temporary file in the same folder, then rename (no half-written files)."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=f"{path.suffix}.tmp")
-    try:
-        with os.fdopen(fd, "wb") as handle:
-            write(handle)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-    return path
-
-
 def _read_npz(path: Path) -> dict[str, np.ndarray]:
     try:
         data = np.load(path, allow_pickle=False)
@@ -218,7 +203,7 @@ def save_beyondmimic_npz(clip: MotionClip, path: str | os.PathLike, *, with_name
     arrays = {key: value.astype(np.float32) for key, value in arrays.items()}
     if with_names:
         arrays.update(joint_names=np.array(clip.joint_names), body_names=np.array(names))
-    return _atomic_write(path, lambda handle: np.savez(handle, **arrays))
+    return atomic_write(path, lambda handle: np.savez(handle, **arrays))
 
 
 # ---------------------------------------------------------------------------- Unitree CSV
@@ -268,7 +253,7 @@ def save_unitree_csv(clip: MotionClip, path: str | os.PathLike) -> Path:
     table = np.concatenate((clip.root_pos, quat_wxyz_to_xyzw(clip.root_quat), clip.joint_pos), axis=-1)
     text = io.StringIO()
     np.savetxt(text, table, delimiter=",", fmt="%.10g")
-    return _atomic_write(Path(path), lambda handle: handle.write(text.getvalue().encode("utf-8")))
+    return atomic_write(Path(path), lambda handle: handle.write(text.getvalue().encode("utf-8")))
 
 
 # ---------------------------------------------------------------------------- GMR pickle
@@ -324,7 +309,7 @@ def save_gmr_pickle(clip: MotionClip, path: str | os.PathLike, *, model: mujoco.
         "fps": clip.fps, "root_pos": clip.root_pos.copy(), "root_rot": quat_wxyz_to_xyzw(clip.root_quat),
         "dof_pos": clip.joint_pos.copy(), "local_body_pos": local, "link_body_list": list(names),
     }
-    return _atomic_write(Path(path), lambda handle: pickle.dump(data, handle))
+    return atomic_write(Path(path), lambda handle: pickle.dump(data, handle))
 
 
 # ---------------------------------------------------------------------------- dispatch

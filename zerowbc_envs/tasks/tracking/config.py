@@ -8,9 +8,8 @@ The reward table *is* the config (mjlab style): each term maps to a :class:`Rewa
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Mapping
+from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field
-from collections.abc import Iterator
 
 
 @dataclass(frozen=True)
