@@ -1,0 +1,1 @@
+"""The synthetic egocentric interaction dataset: scene layouts, procedural human motions, instructions."""
