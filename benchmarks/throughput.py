@@ -1,9 +1,8 @@
 """Throughput of the tracking environment against the raw MuJoCo physics it contains.
 
 Measured side by side in one run, on the same states:
-1. one environment's ``step`` driven by the reference-feedforward baseline, recording the
-   physics state and control before every step;
-2. raw ``mj_step`` x decimation replayed from exactly those states and controls;
+1. one environment's ``step`` driven by the reference-feedforward baseline, each step paired with
+2. raw ``mj_step`` x decimation replayed right after it from the state and control it started from;
 3. the native vector environment at several batch sizes, timing its physics call separately
    so that the work beyond physics is reported as a fraction of the physics time.
 
@@ -15,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import dataclasses
 import time
 
 import gymnasium as gym
@@ -28,42 +28,52 @@ STATE_SPEC = mujoco.mjtState.mjSTATE_FULLPHYSICS
 
 
 def single_env(steps: int, seed: int) -> dict[str, float]:
+    """Paired timing: each env step is followed by raw physics replayed from the state it started in.
+
+    Pairing step by step cancels the machine's speed drifts, which on shared CPUs are larger
+    than the difference being measured.
+    """
     env = gym.make(TRACKING_ENV_ID).unwrapped
     env.reset(seed=seed)
     physics = env.core.physics
     model, data = physics.models[0], physics.datas[0]
-    states = np.empty((steps, mujoco.mj_stateSize(model, STATE_SPEC)))
-    controls = np.empty((steps, model.nu))
+    state = np.empty(mujoco.mj_stateSize(model, STATE_SPEC))
+    raw = mujoco.MjData(model)
     for _ in range(200):  # warm up (numba compilation, caches)
         _, _, terminated, truncated, _ = env.step(env.reference_action())
         if terminated or truncated:
             env.reset()
-    elapsed = 0.0
+    env_times = np.empty(steps)
+    raw_times = np.empty(steps)
     for i in range(steps):
         action = env.reference_action()
-        mujoco.mj_getState(model, data, states[i], STATE_SPEC)
+        mujoco.mj_getState(model, data, state, STATE_SPEC)
         start = time.perf_counter()
         _, _, terminated, truncated, _ = env.step(action)
-        elapsed += time.perf_counter() - start
-        controls[i] = data.ctrl
-        if terminated or truncated:
-            env.reset()
-    raw = mujoco.MjData(model)
-    raw_elapsed = 0.0
-    for i in range(steps):
-        mujoco.mj_setState(model, raw, states[i], STATE_SPEC)
-        raw.ctrl[:] = controls[i]
+        env_times[i] = time.perf_counter() - start
+        mujoco.mj_setState(model, raw, state, STATE_SPEC)
+        raw.ctrl[:] = data.ctrl
         start = time.perf_counter()
         mujoco.mj_step(model, raw, env.config.decimation)
-        raw_elapsed += time.perf_counter() - start
+        raw_times[i] = time.perf_counter() - start
+        if terminated or truncated:
+            env.reset()
     env.close()
-    return {"env_step_us": 1e6 * elapsed / steps, "raw_physics_us": 1e6 * raw_elapsed / steps}
+    return {"env_step_us": 1e6 * env_times.mean(), "raw_physics_us": 1e6 * raw_times.mean(),
+            "median_ratio": float(np.median(env_times / raw_times))}
 
 
-def vector_env(num_envs: int, steps: int, seed: int) -> dict[str, float]:
+def vector_env(num_envs: int, steps: int, seed: int, block: int = 5) -> dict[str, float]:
+    """Vector-env throughput, its physics time, and a single env stepped in alternating blocks.
+
+    Blocks of ``block`` vector steps alternate with as many single-env steps as the vector block
+    made environment steps, so both are measured under the same machine conditions.
+    """
     env = gym.make_vec(TRACKING_ENV_ID, num_envs=num_envs, vectorization_mode="vector_entry_point")
     base = env.unwrapped
     base.reset(seed=seed)
+    single = gym.make(TRACKING_ENV_ID).unwrapped
+    single.reset(seed=seed)
     physics = base.core.physics
     physics_time = [0.0]
     step_physics = physics.step
@@ -73,28 +83,66 @@ def vector_env(num_envs: int, steps: int, seed: int) -> dict[str, float]:
         step_physics(ctrl, active)
         physics_time[0] += time.perf_counter() - start
 
+    def single_steps(n: int) -> float:
+        start = time.perf_counter()
+        for _ in range(n):
+            _, _, terminated, truncated, _ = single.step(single.reference_action())
+            if terminated or truncated:
+                single.reset()
+        return time.perf_counter() - start
+
     physics.step = timed_physics
     for _ in range(50):
         base.step(base.reference_action())
+    single_steps(200)
     physics_time[0] = 0.0
-    start = time.perf_counter()
-    for _ in range(steps):
-        base.step(base.reference_action())
-    elapsed = time.perf_counter() - start
+    vector_time = single_time = 0.0
+    for _ in range(max(steps // block, 1)):
+        start = time.perf_counter()
+        for _ in range(block):
+            base.step(base.reference_action())
+        vector_time += time.perf_counter() - start
+        single_time += single_steps(block * num_envs)
+    env_steps = max(steps // block, 1) * block * num_envs
     env.close()
+    single.close()
     return {
-        "env_steps_per_s": num_envs * steps / elapsed,
+        "env_steps_per_s": env_steps / vector_time,
+        "single_steps_per_s": env_steps / single_time,
         "physics_s": physics_time[0],
-        "total_s": elapsed,
+        "total_s": vector_time,
         "threads": physics.num_threads,
     }
+
+
+def physics_thread_scaling(num_envs: int, steps: int, seed: int) -> float:
+    """Speed-up of raw physics stepping on all cores over one core, interleaved on the same batch."""
+    from zerowbc_envs.tasks.tracking.config import TrackingEnvConfig
+
+    env = gym.make_vec(TRACKING_ENV_ID, num_envs=num_envs, vectorization_mode="vector_entry_point",
+                       config=TrackingEnvConfig(terminations=dataclasses.replace(TrackingEnvConfig().terminations,
+                                                                                 enabled=False)))
+    base = env.unwrapped
+    base.reset(seed=seed)
+    physics = base.core.physics
+    serial = type(physics)(physics.base_model, num_envs, physics.decimation, num_threads=1)
+    serial.datas, serial.models = physics.datas, physics.models  # the same robots, stepped on one thread
+    ctrl = base.core.ctrl.copy()
+    times = {"threads": 0.0, "serial": 0.0}
+    for _ in range(steps):
+        for name, stepper in (("threads", physics), ("serial", serial)):
+            start = time.perf_counter()
+            stepper.step(ctrl)
+            times[name] += time.perf_counter() - start
+    env.close()
+    return times["serial"] / times["threads"]
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--steps", type=int, default=2000, help="control steps for the single env")
-    parser.add_argument("--vector-steps", type=int, default=200, help="control steps per vector batch size")
-    parser.add_argument("--batch-sizes", type=int, nargs="+", default=[1, 8, 32, 64, 128])
+    parser.add_argument("--vector-steps", type=int, default=100, help="control steps per vector batch size")
+    parser.add_argument("--batch-sizes", type=int, nargs="+", default=[8, 32, 64, 128])
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--csv", type=str, default=None)
     args = parser.parse_args()
@@ -114,21 +162,26 @@ def main() -> None:
             "what": f"vector env ({vec['threads']} threads)", "batch": b, "steps_per_s": vec["env_steps_per_s"],
             "ratio_to_raw": vec["env_steps_per_s"] / raw_sps,
             "beyond_physics": (vec["total_s"] - vec["physics_s"]) / vec["physics_s"],
+            "vs_single": vec["env_steps_per_s"] / vec["single_steps_per_s"],
         })
 
     print(f"single env step: {single['env_step_us']:.1f} us; raw physics of the same states: "
-          f"{single['raw_physics_us']:.1f} us; env / raw = {single['env_step_us'] / single['raw_physics_us']:.2f}")
+          f"{single['raw_physics_us']:.1f} us; env / raw = {single['env_step_us'] / single['raw_physics_us']:.2f} "
+          f"(median of per-step ratios {single['median_ratio']:.2f})")
     print()
-    print("| what | batch | env steps/s | ratio to raw physics (1 core) | work beyond physics / physics |")
-    print("|---|---:|---:|---:|---:|")
+    print("| what | batch | env steps/s | ratio to raw physics (1 core) | work beyond physics / physics "
+          "| vs single env (interleaved) |")
+    print("|---|---:|---:|---:|---:|---:|")
     for row in rows:
+        vs = f"{row['vs_single']:.2f}" if "vs_single" in row else "-"
         print(f"| {row['what']} | {row['batch']} | {row['steps_per_s']:.0f} | {row['ratio_to_raw']:.2f} | "
-              f"{100 * row['beyond_physics']:.1f}% |")
-    best = max(r["steps_per_s"] for r in rows if r["what"].startswith("vector"))
-    print(f"\nvector env (best batch) / single env steps per second: {best / single_sps:.2f}")
+              f"{100 * row['beyond_physics']:.1f}% | {vs} |")
+    scaling = physics_thread_scaling(64, args.vector_steps, args.seed)
+    print(f"\nraw physics, 64 robots: all-core / one-core speed-up measured interleaved: {scaling:.2f} "
+          f"(the bound on any vector env's gain over one env)")
     if args.csv:
         with open(args.csv, "w", newline="") as handle:
-            writer = csv.DictWriter(handle, fieldnames=list(rows[0]))
+            writer = csv.DictWriter(handle, fieldnames=list(rows[-1]))
             writer.writeheader()
             writer.writerows(rows)
 

@@ -32,6 +32,7 @@ from zerowbc_envs.tasks.tracking.kernel import (
     METRIC_COLUMNS,
     StateIndex,
     evaluate_batch,
+    evaluate_batch_parallel,
     output_layout,
     pack_float_constants,
     pack_int_constants,
@@ -44,6 +45,8 @@ from zerowbc_envs.utils import jit_rotations as jr
 logger = logging.getLogger(__name__)
 
 FOOT_CONTACT_BODIES = g1.FOOT_BODIES
+# Below this batch size waking numba's worker threads costs more than it saves.
+PARALLEL_KERNEL_MIN_ENVS = 16
 
 
 @dataclass
@@ -327,9 +330,13 @@ class TrackingCore:
     def _run_kernel(self, active: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
         obs = np.empty((self.num_envs, self.policy_dim + self.critic_dim), dtype=np.float32)
         out = np.empty((self.num_envs, self.output_layout["flags"].stop))
-        evaluate_batch(self.physics.buffer, self.bank.table, self.cursor, self.kernel_offsets, self.action,
-                       self.prev_action, self.params_vector, self._all_active if active is None else active,
-                       self._iconst, self._fconst, obs, out, self.episode_metrics.sums)
+        args = (self.physics.buffer, self.bank.table, self.cursor, self.kernel_offsets, self.action,
+                self.prev_action, self.params_vector, self._all_active if active is None else active,
+                self._iconst, self._fconst, obs, out, self.episode_metrics.sums)
+        if self.num_envs >= PARALLEL_KERNEL_MIN_ENVS and self.physics.num_threads > 1:
+            evaluate_batch_parallel(*args, self.physics.num_threads)
+        else:
+            evaluate_batch(*args)
         if active is None:
             self.episode_metrics.steps += 1
         else:

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 
 from zerowbc_envs.robots.g1 import G1Indices
@@ -150,9 +151,9 @@ def prepare_step(action, bound, default_joint_pos, scale, actuator_cols, active,
 
 
 @jr.jit
-def evaluate_batch(state, table, cursor, offsets, action, prev_action, params, active, iconst, fconst, obs_out,
-                   out, metric_sums):
-    """Observations, reward terms, reward, termination flags and metrics of every environment.
+def evaluate_range(lo, hi, state, table, cursor, offsets, action, prev_action, params, active, iconst, fconst,
+                   obs_out, out, metric_sums):
+    """Observations, reward terms, reward, termination flags and metrics of environments lo..hi-1.
 
     ``cursor`` (B, 4) = (first table row of the clip, last table row, frame, episode step). The
     reference rows of environment b are ``table[min(first + frame + offsets, last)]``: offset 0 first
@@ -160,7 +161,6 @@ def evaluate_batch(state, table, cursor, offsets, action, prev_action, params, a
     are built by :func:`pack_int_constants` / :func:`pack_float_constants`; ``obs_out`` (float32: policy |
     critic) and ``out`` (float64: terms | metrics | reward | flags) are laid out by :func:`output_layout`. ``metric_sums`` accumulates the metrics of ``active`` environments.
     """
-    n_env = state.shape[0]
     n_cmd = offsets.shape[0] - 1
     n_contact, n_undesired = iconst[H_N_CONTACT], iconst[H_N_UNDESIRED]
     n_current, n_short = iconst[H_N_CURRENT], iconst[H_N_SHORT]
@@ -223,7 +223,7 @@ def evaluate_batch(state, table, cursor, offsets, action, prev_action, params, a
     lin_b = np.empty(3)
     anchor_rel = np.empty(18 * N_B)  # robot pos (3N), robot ori (6N), reference pos (3N), reference ori (6N)
     scratch = np.empty(16)
-    for b in range(n_env):
+    for b in range(lo, hi):
         s = state[b]
         _gather(s, i_root_qpos, root_qpos)
         _gather(s, i_root_qvel, root_qvel)
@@ -299,3 +299,21 @@ def evaluate_batch(state, table, cursor, offsets, action, prev_action, params, a
         if active[b]:
             for m in range(5):
                 metric_sums[b, m] += metrics[m]
+
+
+@jr.jit
+def evaluate_batch(state, table, cursor, offsets, action, prev_action, params, active, iconst, fconst, obs_out,
+                   out, metric_sums):
+    """:func:`evaluate_range` over every environment, on the calling thread."""
+    evaluate_range(0, state.shape[0], state, table, cursor, offsets, action, prev_action, params, active, iconst,
+                   fconst, obs_out, out, metric_sums)
+
+
+@numba.njit(cache=True, parallel=True, nogil=True)
+def evaluate_batch_parallel(state, table, cursor, offsets, action, prev_action, params, active, iconst, fconst,
+                            obs_out, out, metric_sums, n_chunks):
+    """:func:`evaluate_range` over every environment, in ``n_chunks`` chunks on numba's threads."""
+    n_env = state.shape[0]
+    for c in numba.prange(n_chunks):
+        evaluate_range(c * n_env // n_chunks, (c + 1) * n_env // n_chunks, state, table, cursor, offsets, action,
+                       prev_action, params, active, iconst, fconst, obs_out, out, metric_sums)
