@@ -107,6 +107,12 @@ def atomic_torch_save(obj, path: Path) -> None:
         torch.save(obj, tmp)
 
 
+def gaussian_kl(loc_old: torch.Tensor, scale_old: torch.Tensor, loc: torch.Tensor, scale: torch.Tensor) -> float:
+    """Mean KL(old || new) of diagonal Gaussians over a batch (summed over action dimensions)."""
+    kl = (torch.log(scale / scale_old) + (scale_old**2 + (loc_old - loc) ** 2) / (2.0 * scale**2) - 0.5).sum(-1)
+    return float(kl.mean())
+
+
 def adapt_learning_rate(lr: float, kl: float, target: float, bounds: tuple[float, float]) -> float:
     """rsl_rl's KL-adaptive schedule."""
     if kl > 2.0 * target:
@@ -231,13 +237,15 @@ class Trainer:
         for _ in range(cfg.epochs):
             order = torch.randperm(flat.shape[0])
             for i in range(cfg.minibatches):
-                out = self.loss(flat[order[i * size:(i + 1) * size]])
+                minibatch = flat[order[i * size:(i + 1) * size]]
+                with torch.no_grad():  # rsl_rl's analytic KL between the behaviour and current Gaussians
+                    kl = gaussian_kl(minibatch["loc"], minibatch["scale"], *self.actor_net(minibatch["policy"]))
+                out = self.loss(minibatch)
                 loss = out["loss_objective"] + out["loss_critic"] + out["loss_entropy"]
                 self.optimizer.zero_grad()
                 loss.backward()
                 torch.nn.utils.clip_grad_norm_(self.loss.parameters(), cfg.max_grad_norm)
                 self.optimizer.step()
-                kl = out["kl_approx"].item()
                 kls.append(kl)
                 losses.append((out["loss_objective"].item(), out["loss_critic"].item()))
                 # rsl_rl adapts after every minibatch on the KL measured before its step.

@@ -144,3 +144,13 @@ def test_temporal_conv_equals_conv1d():
         ours.linear.bias.copy_(reference.bias)
     x = torch.randn(2, 5, 6)
     torch.testing.assert_close(ours(x), reference(x.transpose(1, 2)).transpose(1, 2))
+
+
+def test_gaussian_kl_matches_torch():
+    from agents.torchrl.train import gaussian_kl
+
+    loc0, scale0 = torch.randn(8, 29), torch.rand(8, 29) + 0.5
+    loc1, scale1 = loc0 + 0.1 * torch.randn(8, 29), scale0 * 1.1
+    expected = torch.distributions.kl_divergence(torch.distributions.Normal(loc0, scale0),
+                                                 torch.distributions.Normal(loc1, scale1)).sum(-1).mean()
+    assert gaussian_kl(loc0, scale0, loc1, scale1) == pytest.approx(float(expected), rel=1e-5)
