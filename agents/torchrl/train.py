@@ -63,6 +63,7 @@ class TrainConfig:
     entropy: float = 0.005
     value_coef: float = 1.0
     max_grad_norm: float = 1.0
+    clip_negative_rewards: bool = True  # see RewardConfig.clip_negative
     domain_randomization: bool = True
     observation_noise: bool = True
     checkpoint_every: int = 25
@@ -82,7 +83,9 @@ class TrainConfig:
             domain_randomization=DomainRandomizationConfig(enabled=self.domain_randomization),
             observation_noise=ObservationNoiseConfig(enabled=self.observation_noise),
         )
-        return ablation(self.variant, base)
+        config = ablation(self.variant, base)
+        return dataclasses.replace(config, rewards=dataclasses.replace(config.rewards,
+                                                                       clip_negative=self.clip_negative_rewards))
 
     def model_config(self) -> ModelConfig:
         if self.variant == "wo_fc":

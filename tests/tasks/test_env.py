@@ -246,3 +246,20 @@ def test_human_render_without_display_is_a_clear_error(clips, monkeypatch):
     env.reset(seed=0)
     with pytest.raises(RuntimeError, match="needs a display"):
         env.render()
+
+
+def test_clip_negative_rewards_floors_the_step_reward_at_zero(clips):
+    rewards = dataclasses.replace(TrackingEnvConfig().rewards, clip_negative=True)
+    env = G1InteractiveTrackingEnv(dataclasses.replace(QUIET, rewards=rewards), motions=clips)
+    env.reset(seed=0)
+    rng = np.random.default_rng(1)
+    weights = {name: term.weight for name, term in env.config.rewards.active().items()}
+    saw_negative_sum = False
+    for _ in range(20):
+        _, reward, terminated, truncated, info = env.step(rng.normal(0.0, 3.0, 29))  # penalties dominate
+        total = sum(weights[n] * v for n, v in info["reward_terms"].items()) * env.config.control_dt
+        saw_negative_sum |= total < 0
+        assert reward == pytest.approx(max(total, 0.0), abs=1e-12)
+        if terminated or truncated:
+            env.reset()
+    assert saw_negative_sum

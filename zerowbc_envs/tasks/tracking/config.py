@@ -94,6 +94,9 @@ class RewardConfig:
     soft_limit_factor: float = 0.9
     # Contact force above which a non-allowed body counts as an undesired contact [N].
     contact_force_threshold: float = 1.0
+    # legged_gym's "only positive rewards": clip each step's total at 0, so that early in training,
+    # when exploration noise makes the penalties dominate, ending the episode early does not pay.
+    clip_negative: bool = False
 
     def __post_init__(self) -> None:
         from zerowbc_envs.tasks.tracking.rewards import KERNEL_TERMS, PENALTY_TERMS

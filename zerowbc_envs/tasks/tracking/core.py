@@ -164,7 +164,7 @@ class TrackingCore:
         self._iconst = pack_int_constants(
             self.state_index, self.undesired_contact_bodies, self.foot_contact_bodies, reward_terms.INTER_IN_TRACKED,
             self.n_current, self.n_short, c.include_current, c.include_long_horizon, c.include_interaction,
-            self.config.terminations.enabled, self.max_episode_steps)
+            self.config.terminations.enabled, self.max_episode_steps, self.config.rewards.clip_negative)
         self.output_layout = output_layout(self.policy_dim, self.critic_dim)
 
     def _init_buffers(self) -> None:

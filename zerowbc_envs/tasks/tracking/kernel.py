@@ -87,8 +87,8 @@ def _metrics(body_pos, joint_pos, joint_vel, body_vel, ref, inter, out) -> None:
 # ---------------------------------------------------------------- packed constants
 # Integer header of the packed constants (positions in ``iconst``).
 H_N_CONTACT, H_N_UNDESIRED, H_N_CURRENT, H_N_SHORT, H_INC_CURRENT, H_INC_LONG, H_INC_INTER, H_TERMINATE, \
-    H_MAX_STEPS = range(9)
-N_HEADER = 9
+    H_MAX_STEPS, H_CLIP_NEGATIVE = range(10)
+N_HEADER = 10
 # Output columns after policy and critic: terms, metrics, reward, then flags as 0/1.
 FLAG_NAMES: tuple[str, ...] = ("terminated", "truncated", "clip_end", "time_limit") + term.FAILURE_NAMES
 N_F_DEFAULT, N_F_SOFT, N_F_SIGMA, N_F_WEIGHT = N_J, 2 * N_J, N_TERMS, N_TERMS
@@ -96,9 +96,10 @@ N_F_DEFAULT, N_F_SOFT, N_F_SIGMA, N_F_WEIGHT = N_J, 2 * N_J, N_TERMS, N_TERMS
 
 def pack_int_constants(index: StateIndex, undesired: np.ndarray, feet: np.ndarray, inter: np.ndarray,
                        n_current: int, n_short: int, include_current: bool, include_long: bool,
-                       include_interaction: bool, terminations_enabled: bool, max_steps: int) -> np.ndarray:
+                       include_interaction: bool, terminations_enabled: bool, max_steps: int,
+                       clip_negative: bool = False) -> np.ndarray:
     header = [len(index.contact_force), len(undesired), n_current, n_short, include_current, include_long,
-              include_interaction, terminations_enabled, max_steps]
+              include_interaction, terminations_enabled, max_steps, clip_negative]
     parts = [np.array(header), index.root_qpos, index.root_qvel, index.joint_qpos, index.joint_qvel,
              index.body_pos.reshape(-1), index.body_quat.reshape(-1), index.body_linvel.reshape(-1),
              index.body_angvel.reshape(-1), index.contact_force.reshape(-1), undesired, feet, inter]
@@ -167,6 +168,7 @@ def evaluate_range(lo, hi, state, table, cursor, offsets, action, prev_action, p
     include_current, include_long = iconst[H_INC_CURRENT] != 0, iconst[H_INC_LONG] != 0
     include_interaction, terminate = iconst[H_INC_INTER] != 0, iconst[H_TERMINATE] != 0
     max_steps = iconst[H_MAX_STEPS]
+    clip_negative = iconst[H_CLIP_NEGATIVE] != 0
     o = N_HEADER
     i_root_qpos = iconst[o:o + 7]
     o += 7
@@ -281,7 +283,7 @@ def evaluate_range(lo, hi, state, table, cursor, offsets, action, prev_action, p
         reward = 0.0
         for t in range(N_TERMS):
             reward += weights[t] * terms[t]
-        row[c_reward] = reward
+        row[c_reward] = max(reward, 0.0) if clip_negative else reward
 
         fail_h = terminate and term.anchor_height_error(body_pos, ref) > thresholds[0]
         fail_o = terminate and term.anchor_orientation_error(body_quat, ref) > thresholds[1]
