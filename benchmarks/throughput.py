@@ -177,8 +177,7 @@ def main() -> None:
         print(f"| {row['what']} | {row['batch']} | {row['steps_per_s']:.0f} | {row['ratio_to_raw']:.2f} | "
               f"{100 * row['beyond_physics']:.1f}% | {vs} |")
     scaling = physics_thread_scaling(64, args.vector_steps, args.seed)
-    print(f"\nraw physics, 64 robots: all-core / one-core speed-up measured interleaved: {scaling:.2f} "
-          f"(the bound on any vector env's gain over one env)")
+    print(f"\nraw physics alone, 64 robots: all-core / one-core speed-up, measured interleaved: {scaling:.2f}")
     if args.csv:
         with open(args.csv, "w", newline="") as handle:
             writer = csv.DictWriter(handle, fieldnames=list(rows[-1]))

@@ -9,6 +9,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import os
+
 import numba
 import numpy as np
 
@@ -18,6 +20,12 @@ from zerowbc_envs.tasks.tracking import rewards as rew
 from zerowbc_envs.tasks.tracking import terminations as term
 from zerowbc_envs.tasks.tracking.reference import REF_COLUMNS
 from zerowbc_envs.utils import jit_rotations as jr
+
+# numba's OpenMP layer keeps its threads spinning after a parallel region, which steals the cores
+# from the physics thread pool that runs next (measured: physics 1.6x slower); its own workqueue
+# layer sleeps instead. An explicit NUMBA_THREADING_LAYER still wins.
+if "NUMBA_THREADING_LAYER" not in os.environ:
+    numba.config.THREADING_LAYER = "workqueue"
 
 METRIC_COLUMNS: tuple[str, ...] = ("mpjpe", "mpjae", "mpjve", "mpipe", "mpive")
 N_TERMS = len(rew.KERNEL_TERMS)
