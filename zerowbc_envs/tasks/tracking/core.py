@@ -8,7 +8,6 @@ wrappers decide when, following their autoreset semantics).
 from __future__ import annotations
 
 import logging
-import math
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -40,7 +39,7 @@ from zerowbc_envs.tasks.tracking.kernel import (
 )
 from zerowbc_envs.tasks.tracking.physics import BatchedPhysics
 from zerowbc_envs.tasks.tracking.reference import REF_COLUMNS, ReferenceBank
-from zerowbc_envs.utils import jit_rotations as jr
+from zerowbc_envs.tasks.tracking.reset import NOISE_DIM, reference_state
 
 logger = logging.getLogger(__name__)
 
@@ -250,21 +249,11 @@ class TrackingCore:
     def _reference_state(self, clip: int, frame: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
         """qpos, qvel of the reference frame with the configured reset noise (one draw of 41 uniforms)."""
         row = self.bank.table[self.bank.offsets[clip] + min(frame, self.bank.lengths[clip] - 1)]
-        noise = rng.uniform(-1.0, 1.0, self._reset_noise_scale.size) * self._reset_noise_scale
-        roll, pitch, yaw = noise[3:6]
-        quat = np.empty(4)
-        jr.quat_mul(row[REF_COLUMNS["root_quat"]], _rpy_quat(roll, pitch, yaw), quat)
-        ang_vel_b = np.empty(3)
-        jr.rotate(quat, row[REF_COLUMNS["root_ang_vel"]] + noise[9:12], ang_vel_b, True)
-        qpos = np.zeros(self.model.nq)
-        qvel = np.zeros(self.model.nv)
-        qpos[self.indices.root_qpos[:3]] = row[REF_COLUMNS["root_pos"]] + noise[0:3]
-        qpos[self.indices.root_qpos[3:]] = quat
-        qpos[self.indices.joint_qpos] = np.clip(row[REF_COLUMNS["joint_pos"]] + noise[12:], self._reset_limits[:, 0],
-                                                self._reset_limits[:, 1])
-        qvel[self.indices.root_qvel[:3]] = row[REF_COLUMNS["root_lin_vel"]] + noise[6:9]
-        qvel[self.indices.root_qvel[3:]] = ang_vel_b
-        qvel[self.indices.joint_qvel] = row[REF_COLUMNS["joint_vel"]]
+        noise = rng.uniform(-1.0, 1.0, NOISE_DIM) * self._reset_noise_scale
+        qpos, qvel = np.empty(self.model.nq), np.empty(self.model.nv)
+        idx = self.indices
+        reference_state(row, noise, self._reset_limits, idx.root_qpos, idx.root_qvel, idx.joint_qpos,
+                        idx.joint_qvel, qpos, qvel)
         return qpos, qvel
 
     # ------------------------------------------------------------------ step
@@ -361,12 +350,3 @@ class TrackingCore:
 
     def close(self) -> None:
         self.physics.close()
-
-
-def _rpy_quat(roll: float, pitch: float, yaw: float) -> np.ndarray:
-    """Quaternion of R = Rz(yaw) Ry(pitch) Rx(roll)."""
-    cr, sr = math.cos(0.5 * roll), math.sin(0.5 * roll)
-    cp, sp = math.cos(0.5 * pitch), math.sin(0.5 * pitch)
-    cy, sy = math.cos(0.5 * yaw), math.sin(0.5 * yaw)
-    return np.array([cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy,
-                     cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy])

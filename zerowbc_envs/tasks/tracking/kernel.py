@@ -7,9 +7,8 @@ functions of :mod:`observations`, :mod:`rewards` and :mod:`terminations`.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import os
+from dataclasses import dataclass
 
 import numba
 import numpy as np
@@ -212,6 +211,9 @@ def evaluate_range(lo, hi, state, table, cursor, offsets, action, prev_action, p
     f += N_TERMS
     thresholds = fconst[f:f + 3]
     contact_threshold = fconst[f + 3]
+    # Skip a reward family whose weights are all zero (a config uses one family or the other).
+    use_interaction_terms = np.any(weights[0:8] != 0.0)
+    use_general_terms = np.any(weights[8:14] != 0.0)
 
     policy_dim = obs.PROPRIO_DIM + n_cmd * obs.TARGET_DIM
     critic_dim = policy_dim + obs.CRITIC_EXTRA_DIM
@@ -281,10 +283,16 @@ def evaluate_range(lo, hi, state, table, cursor, offsets, action, prev_action, p
 
         jr.rotate(root_quat, root_qvel[3:6], ang_w, False)
         terms = row[c_terms:c_terms + N_TERMS]
-        rew.interaction_terms(body_pos, body_vel, ang_w, joint_pos, joint_vel, ref, sigmas, terms)
-        rew.general_terms(body_pos, body_quat, body_vel, body_ang, anchor_rel[0:3 * N_B],
-                          anchor_rel[3 * N_B:9 * N_B], anchor_rel[9 * N_B:12 * N_B], anchor_rel[12 * N_B:18 * N_B],
-                          ref, sigmas, terms, scratch)
+        if use_interaction_terms:
+            rew.interaction_terms(body_pos, body_vel, ang_w, joint_pos, joint_vel, ref, sigmas, terms)
+        else:
+            terms[0:8] = 0.0
+        if use_general_terms:
+            rew.general_terms(body_pos, body_quat, body_vel, body_ang, anchor_rel[0:3 * N_B],
+                              anchor_rel[3 * N_B:9 * N_B], anchor_rel[9 * N_B:12 * N_B],
+                              anchor_rel[12 * N_B:18 * N_B], ref, sigmas, terms, scratch)
+        else:
+            terms[8:14] = 0.0
         terms[14] = rew.action_rate(action[b], prev_action[b])
         terms[15] = rew.joint_limit(joint_pos, soft_limits)
         terms[16] = rew.undesired_contacts(contact, undesired, contact_threshold)
