@@ -15,6 +15,7 @@ from __future__ import annotations
 import argparse
 import csv
 import dataclasses
+import threading
 import time
 
 import gymnasium as gym
@@ -76,12 +77,20 @@ def vector_env(num_envs: int, steps: int, seed: int, block: int = 5) -> dict[str
     single.reset(seed=seed)
     physics = base.core.physics
     physics_time = [0.0]
-    step_physics = physics.step
+    thread_time: dict[int, float] = {}
+    step_range, step_all = physics._step_range, physics.step
 
-    def timed_physics(ctrl, active=None):
+    def timed_range(envs, ctrl):
+        # The step kernel runs on the physics threads right after their chunk: time only the stepping.
         start = time.perf_counter()
-        step_physics(ctrl, active)
-        physics_time[0] += time.perf_counter() - start
+        step_range(envs, ctrl)
+        key = threading.get_ident()
+        thread_time[key] = thread_time.get(key, 0.0) + time.perf_counter() - start
+
+    def timed_physics(ctrl, active=None, after_chunk=None):
+        thread_time.clear()
+        step_all(ctrl, active, after_chunk)
+        physics_time[0] += max(thread_time.values(), default=0.0)  # the slowest thread is the wall time
 
     def single_steps(n: int) -> float:
         start = time.perf_counter()
@@ -91,6 +100,7 @@ def vector_env(num_envs: int, steps: int, seed: int, block: int = 5) -> dict[str
                 single.reset()
         return time.perf_counter() - start
 
+    physics._step_range = timed_range
     physics.step = timed_physics
     for _ in range(50):
         base.step(base.reference_action())

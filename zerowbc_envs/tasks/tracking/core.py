@@ -32,6 +32,7 @@ from zerowbc_envs.tasks.tracking.kernel import (
     StateIndex,
     evaluate_batch,
     evaluate_batch_parallel,
+    evaluate_range,
     output_layout,
     pack_float_constants,
     pack_int_constants,
@@ -275,8 +276,11 @@ class TrackingCore:
             raise ValueError(f"action has NaN or infinite values at (env, joint) indices {where}; "
                              f"check the policy output (joint order: zerowbc_envs.robots.g1.JOINT_NAMES)")
         self._apply_pushes(active, rngs)
-        self.physics.step(self.ctrl, active)
-        return self._evaluate(active, rngs)
+        obs, out, kernel_args = self._kernel_buffers(active)
+        # Each physics thread evaluates its own chunk right after stepping it.
+        self.physics.step(self.ctrl, active, lambda lo, hi: evaluate_range(lo, hi, *kernel_args))
+        self._count_metric_steps(active)
+        return self._result(obs, out, rngs)
 
     def _apply_pushes(self, active: np.ndarray | None, rngs) -> None:
         cfg = self.config.domain_randomization
@@ -291,7 +295,10 @@ class TrackingCore:
                                        self.push_countdown)
 
     def _evaluate(self, active: np.ndarray | None, rngs: list[np.random.Generator] | None) -> StepResult:
-        obs, out = self._run_kernel(active)
+        """Evaluate the current state without stepping (the kernel on the calling thread)."""
+        return self._result(*self._run_kernel(active), rngs)
+
+    def _result(self, obs: np.ndarray, out: np.ndarray, rngs) -> StepResult:
         layout = self.output_layout
         flags = out[:, layout["flags"]]
         return StepResult(
@@ -316,20 +323,28 @@ class TrackingCore:
                 policy[i] += (rngs[i].uniform(-1.0, 1.0, self.policy_dim) * self.obs_noise_scale).astype(np.float32)
         return {"policy": policy, "critic": obs[:, self.output_layout["critic"]]}
 
-    def _run_kernel(self, active: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+    def _kernel_buffers(self, active: np.ndarray | None) -> tuple[np.ndarray, np.ndarray, tuple]:
+        """Fresh output arrays and the kernel's arguments (after ``lo, hi``) for this state."""
         obs = np.empty((self.num_envs, self.policy_dim + self.critic_dim), dtype=np.float32)
         out = np.empty((self.num_envs, self.output_layout["flags"].stop))
         args = (self.physics.buffer, self.bank.table, self.cursor, self.kernel_offsets, self.action,
                 self.prev_action, self.params_vector, self._all_active if active is None else active,
                 self._iconst, self._fconst, obs, out, self.episode_metrics.sums)
-        if self.num_envs >= PARALLEL_KERNEL_MIN_ENVS and self.physics.num_threads > 1:
-            evaluate_batch_parallel(*args, self.physics.num_threads)
-        else:
-            evaluate_batch(*args)
+        return obs, out, args
+
+    def _count_metric_steps(self, active: np.ndarray | None) -> None:
         if active is None:
             self.episode_metrics.steps += 1
         else:
             self.episode_metrics.steps += active
+
+    def _run_kernel(self, active: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+        obs, out, args = self._kernel_buffers(active)
+        if self.num_envs >= PARALLEL_KERNEL_MIN_ENVS and self.physics.num_threads > 1:
+            evaluate_batch_parallel(*args, self.physics.num_threads)
+        else:
+            evaluate_batch(*args)
+        self._count_metric_steps(active)
         return obs, out
 
     def feedforward_action(self) -> np.ndarray:

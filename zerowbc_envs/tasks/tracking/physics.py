@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import copy
 import os
+from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
@@ -88,6 +89,7 @@ class BatchedPhysics:
         threads = num_threads or min(os.cpu_count() or 1, num_envs)
         self.num_threads = max(1, min(threads, num_envs))
         self._pool = ThreadPoolExecutor(self.num_threads) if self.num_threads > 1 else None
+        self._bounds = [int(b) for b in np.linspace(0, num_envs, self.num_threads + 1)]
 
     def own_model(self, env: int) -> mujoco.MjModel:
         """A private copy of the model for environment ``env`` (for domain randomization)."""
@@ -112,16 +114,29 @@ class BatchedPhysics:
         mujoco.mj_step1(model, data)
         self._gather(env)
 
-    def step(self, ctrl: np.ndarray, active: np.ndarray | None = None) -> None:
-        """Advance the ``active`` environments (all when None) by one control step with controls ``ctrl`` (B, nu)."""
-        envs = range(self.num_envs) if active is None else np.flatnonzero(active)
-        if self._pool is None or len(envs) < 2:
-            self._step_range(envs, ctrl)
-        else:
-            chunks = np.array_split(envs, min(self.num_threads, len(envs)))
-            list(self._pool.map(lambda chunk: self._step_range(chunk, ctrl), chunks))
+    def step(self, ctrl: np.ndarray, active: np.ndarray | None = None,
+             after_chunk: Callable[[int, int], None] | None = None) -> None:
+        """Advance the ``active`` environments (all when None) by one control step with controls ``ctrl`` (B, nu).
 
-    def _step_range(self, envs: np.ndarray, ctrl: np.ndarray) -> None:
+        The batch is cut into one contiguous chunk per thread. ``after_chunk(lo, hi)``, when given,
+        runs on the same thread right after its chunk ``lo..hi-1`` is stepped, while that chunk's
+        data is still in the core's cache (the step kernel, which releases the GIL, runs there).
+        """
+        if self._pool is None:
+            self._step_chunk(0, self.num_envs, ctrl, active, after_chunk)
+        else:
+            bounds = self._bounds
+            list(self._pool.map(lambda c: self._step_chunk(bounds[c], bounds[c + 1], ctrl, active, after_chunk),
+                                range(len(bounds) - 1)))
+
+    def _step_chunk(self, lo: int, hi: int, ctrl: np.ndarray, active: np.ndarray | None,
+                    after_chunk: Callable[[int, int], None] | None) -> None:
+        envs = range(lo, hi) if active is None else lo + np.flatnonzero(active[lo:hi])
+        self._step_range(envs, ctrl)
+        if after_chunk is not None:
+            after_chunk(lo, hi)
+
+    def _step_range(self, envs, ctrl: np.ndarray) -> None:
         substeps = self.decimation - 1
         for i in envs:
             model, data = self.models[i], self.datas[i]
