@@ -50,28 +50,6 @@ def mpive(inter_vel_w: np.ndarray, inter_vel_target_w: np.ndarray) -> np.ndarray
     return mean_position_error(inter_vel_w, inter_vel_target_w)
 
 
-def step_metrics(
-    body_pos_w: np.ndarray,
-    body_pos_ref_w: np.ndarray,
-    joint_pos: np.ndarray,
-    joint_pos_ref: np.ndarray,
-    joint_vel: np.ndarray,
-    joint_vel_ref: np.ndarray,
-    inter_pos_w: np.ndarray,
-    inter_pos_target_w: np.ndarray,
-    inter_vel_w: np.ndarray,
-    inter_vel_target_w: np.ndarray,
-) -> dict[str, np.ndarray]:
-    """All five metrics for one step of a batch: name -> (B,)."""
-    return {
-        "mpjpe": mpjpe(body_pos_w, body_pos_ref_w),
-        "mpjae": mpjae(joint_pos, joint_pos_ref),
-        "mpjve": mpjve(joint_vel, joint_vel_ref),
-        "mpipe": mpipe(inter_pos_w, inter_pos_target_w),
-        "mpive": mpive(inter_vel_w, inter_vel_target_w),
-    }
-
-
 @dataclass
 class EpisodeMetrics:
     """Running per-environment sums of step metrics (columns in METRIC_NAMES order); episode value = mean."""

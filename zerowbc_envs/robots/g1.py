@@ -146,7 +146,7 @@ def _add_geoms(spec: mujoco.MjSpec) -> None:
     collision(torso, type=mujoco.mjtGeom.mjGEOM_BOX, pos=_TORSO_BOX[0], size=_TORSO_BOX[1])
     collision(torso, rgba=_DARK_RGBA, type=mujoco.mjtGeom.mjGEOM_SPHERE, pos=_HEAD_SPHERE[0],
               size=(_HEAD_SPHERE[1], 0, 0))
-    for foot in g1_foot_bodies():
+    for foot in FOOT_BODIES:
         body = spec.body(foot)
         for x, y in _FOOT_SPHERES:
             collision(body, rgba=_DARK_RGBA, type=mujoco.mjtGeom.mjGEOM_SPHERE,
@@ -157,10 +157,6 @@ def _add_geoms(spec: mujoco.MjSpec) -> None:
                       rgba=_DARK_RGBA)
     for a, b in _EXCLUDED_PAIRS:
         spec.add_exclude(bodyname1=a, bodyname2=b)
-
-
-def g1_foot_bodies() -> tuple[str, ...]:
-    return FOOT_BODIES
 
 
 def build_g1_spec(mjcf_path: str | os.PathLike | None = None) -> mujoco.MjSpec:

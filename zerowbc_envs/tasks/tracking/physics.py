@@ -18,57 +18,11 @@ import copy
 import os
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass
 
 import mujoco
 import numpy as np
 
 from zerowbc_envs.robots.g1 import G1Indices
-from zerowbc_envs.utils import rotations as rot
-
-
-@dataclass
-class RobotState:
-    """Batched robot state read from physics, all (B, ...)."""
-
-    root_pos: np.ndarray  # (B, 3) world
-    root_quat: np.ndarray  # (B, 4) wxyz
-    root_lin_vel_w: np.ndarray  # (B, 3)
-    root_ang_vel_b: np.ndarray  # (B, 3) body frame (MuJoCo free-joint convention)
-    joint_pos: np.ndarray  # (B, 29)
-    joint_vel: np.ndarray  # (B, 29)
-    body_pos_w: np.ndarray  # (B, 14, 3) tracked bodies
-    body_quat_w: np.ndarray  # (B, 14, 4)
-    body_lin_vel_w: np.ndarray  # (B, 14, 3)
-    body_ang_vel_w: np.ndarray  # (B, 14, 3)
-    contact_force: np.ndarray  # (B, n_robot_bodies, 3) net contact force per body
-
-    @property
-    def root_ang_vel_w(self) -> np.ndarray:
-        return rot.quat_rotate(self.root_quat, self.root_ang_vel_b)
-
-    @property
-    def root_lin_vel_b(self) -> np.ndarray:
-        return rot.quat_rotate_inverse(self.root_quat, self.root_lin_vel_w)
-
-
-def read_state(qpos: np.ndarray, qvel: np.ndarray, sensordata: np.ndarray, indices: G1Indices) -> RobotState:
-    """Slice batched (B, nq), (B, nv), (B, nsensordata) arrays into a :class:`RobotState`."""
-    root = qpos[:, indices.root_qpos]
-    root_vel = qvel[:, indices.root_qvel]
-    return RobotState(
-        root_pos=root[:, :3],
-        root_quat=root[:, 3:7],
-        root_lin_vel_w=root_vel[:, :3],
-        root_ang_vel_b=root_vel[:, 3:6],
-        joint_pos=qpos[:, indices.joint_qpos],
-        joint_vel=qvel[:, indices.joint_qvel],
-        body_pos_w=sensordata[:, indices.body_pos],
-        body_quat_w=sensordata[:, indices.body_quat],
-        body_lin_vel_w=sensordata[:, indices.body_linvel],
-        body_ang_vel_w=sensordata[:, indices.body_angvel],
-        contact_force=sensordata[:, indices.contact_force],
-    )
 
 
 class BatchedPhysics:
@@ -154,9 +108,6 @@ class BatchedPhysics:
         row[:nq] = data.qpos
         row[nq:nq + nv] = data.qvel
         row[nq + nv:] = data.sensordata
-
-    def state(self) -> RobotState:
-        return read_state(self.qpos, self.qvel, self.sensordata, self.indices)
 
     def close(self) -> None:
         if self._pool is not None:

@@ -91,10 +91,6 @@ class ReferenceBank:
         frame = np.minimum(np.asarray(frame), self.lengths[clip] - 1)
         return self.offsets[clip] + frame
 
-    def window_index(self, clip: np.ndarray, frame: np.ndarray, offsets: np.ndarray) -> np.ndarray:
-        """(B,), (B,), (K,) -> (B, K) flat indices of frame + offset, with the last frame repeated."""
-        return self.global_index(clip[:, None], frame[:, None] + offsets[None, :])
-
     def frames(self, index: np.ndarray) -> ReferenceFrames:
         return ReferenceFrames.from_rows(self.table[index])
 
