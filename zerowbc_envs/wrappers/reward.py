@@ -105,6 +105,7 @@ class RewardWeights(gym.Wrapper, gym.utils.RecordConstructorArgs):
         self.weights = resolve_weights(config, weights)
         self.dt_scale = dt_scale(config)
         self._scaled = {name: w * self.dt_scale for name, w in self.weights.items()}
+        self.clip_negative = config.rewards.clip_negative
 
     def reset(self, **kwargs):
         obs, info = self.env.reset(**kwargs)
@@ -117,6 +118,8 @@ class RewardWeights(gym.Wrapper, gym.utils.RecordConstructorArgs):
         reward = 0.0
         for name, weight in self._scaled.items():
             reward += weight * terms[name]
+        if self.clip_negative:  # the env's own convention (RewardConfig.clip_negative)
+            reward = max(reward, 0.0)
         info["reward_weights"] = dict(self.weights)
         return obs, float(reward), terminated, truncated, info
 
@@ -174,6 +177,7 @@ class RewardWeightsVector(gym.vector.VectorWrapper):
         self.weights = resolve_weights(config, weights)
         self.dt_scale = dt_scale(config)
         self._scaled = {name: w * self.dt_scale for name, w in self.weights.items()}
+        self.clip_negative = config.rewards.clip_negative
 
     def step(self, actions):
         obs, rewards, terminated, truncated, info = self.env.step(actions)
@@ -182,6 +186,8 @@ class RewardWeightsVector(gym.vector.VectorWrapper):
         total = np.zeros(self.num_envs)
         for name, weight in self._scaled.items():
             total += weight * np.asarray(terms[name], dtype=np.float64)
+        if self.clip_negative:
+            total = np.maximum(total, 0.0)
         rewards = np.where(mask, total, rewards)
         weights: dict[str, np.ndarray] = {}
         for name, weight in self.weights.items():
