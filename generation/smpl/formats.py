@@ -51,6 +51,7 @@ from generation.smpl import skeleton
 from generation.smpl.motion import Y_UP_TO_Z_UP, JointMotion, SMPLFormatError, SMPLMotion
 from zerowbc_envs.motion.resample import lerp_frames, resample_times, slerp_frames
 from zerowbc_envs.utils import rotations as rot
+from zerowbc_envs.utils.arrays import checked_array
 from zerowbc_envs.utils.atomic import atomic_write
 
 SMPL_FORMAT = "zerowbc-smpl"
@@ -146,29 +147,10 @@ def _require(arrays: Mapping[str, Any], keys: tuple[str, ...], path: Path, what:
         raise _fail(path, f"missing fields {missing} of a {what} file (found {sorted(arrays)})")
 
 
-def _shape_text(spec: tuple[int | str, ...]) -> str:
-    return "(" + ", ".join(str(d) for d in spec) + ("," if len(spec) == 1 else "") + ")"
-
-
 def _shaped(arrays: Mapping[str, Any], key: str, spec: tuple[int | str, ...], path: Path,
             dims: dict[str, int]) -> np.ndarray:
     """Field ``key`` as a finite float array of shape ``spec``; named dims ("N") agree across fields."""
-    value = _field(arrays, key, path)
-    try:
-        array = np.asarray(value, dtype=np.float64)
-    except (TypeError, ValueError) as error:
-        raise _fail(path, f"field {key!r} is not numeric ({error}); expected shape {_shape_text(spec)}") from None
-    bound = tuple(dims.get(d, d) if isinstance(d, str) else d for d in spec)
-    if array.ndim != len(spec) or any(isinstance(d, int) and d != n for d, n in zip(bound, array.shape, strict=True)):
-        raise _fail(path, f"field {key!r} has shape {array.shape}, expected {_shape_text(spec)}"
-                          + (f" = {_shape_text(bound)}" if bound != spec else ""))
-    for d, n in zip(spec, array.shape, strict=True):
-        if isinstance(d, str):
-            dims.setdefault(d, n)
-    if not np.all(np.isfinite(array)):
-        bad = tuple(int(i) for i in np.argwhere(~np.isfinite(array))[0])
-        raise _fail(path, f"field {key!r} has a non-finite value (NaN or inf) at index {bad}")
-    return array
+    return checked_array(_field(arrays, key, path), spec, str(path), key, dims, SMPLFormatError)
 
 
 def _width(arrays: Mapping[str, Any], key: str, widths: tuple[int, ...], path: Path,

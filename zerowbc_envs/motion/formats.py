@@ -49,6 +49,7 @@ from zerowbc_envs.motion.kinematics import (
 )
 from zerowbc_envs.robots.g1 import ROOT_BODY
 from zerowbc_envs.robots.g1_data import JOINT_NAMES, LEGACY_JOINT_NAMES
+from zerowbc_envs.utils.arrays import checked_array
 from zerowbc_envs.utils.atomic import atomic_write
 from zerowbc_envs.utils.rotations import quat_rotate_inverse, quat_wxyz_to_xyzw, quat_xyzw_to_wxyz
 
@@ -71,27 +72,9 @@ def _fail(path: Path, message: str) -> MotionFormatError:
     return MotionFormatError(f"{path}: {message}")
 
 
-def _shape_text(spec: tuple[int | str, ...]) -> str:
-    return "(" + ", ".join(str(d) for d in spec) + ("," if len(spec) == 1 else "") + ")"
-
-
 def _shaped(value: Any, spec: tuple[int | str, ...], path: Path, key: str, dims: dict[str, int]) -> np.ndarray:
     """``value`` as a finite float array of shape ``spec``; named dims ("T") must agree across fields."""
-    try:
-        array = np.asarray(value, dtype=np.float64)
-    except (TypeError, ValueError) as error:
-        raise _fail(path, f"field {key!r} is not numeric ({error}); expected shape {_shape_text(spec)}") from None
-    bound = tuple(dims.get(d, d) if isinstance(d, str) else d for d in spec)
-    if array.ndim != len(spec) or any(isinstance(d, int) and d != n for d, n in zip(bound, array.shape, strict=True)):
-        raise _fail(path, f"field {key!r} has shape {array.shape}, expected {_shape_text(spec)}"
-                          + (f" = {_shape_text(bound)}" if bound != spec else ""))
-    for d, n in zip(spec, array.shape, strict=True):
-        if isinstance(d, str):
-            dims.setdefault(d, n)
-    if not np.all(np.isfinite(array)):
-        bad = tuple(int(i) for i in np.argwhere(~np.isfinite(array))[0])
-        raise _fail(path, f"field {key!r} has a non-finite value (NaN or inf) at index {bad}")
-    return array
+    return checked_array(value, spec, str(path), key, dims, MotionFormatError)
 
 
 def _require(arrays: Mapping[str, Any], keys: tuple[str, ...], path: Path, what: str) -> None:
