@@ -118,3 +118,17 @@ def test_partial_reset_leaves_other_random_streams_alone(clips):
     env.reset(options={"reset_mask": np.array([False, True, False])})
     after = [rng.bit_generator.state for rng in env._rngs]
     assert after[0] == before[0] and after[2] == before[2] and after[1] != before[1]
+
+
+def test_partial_reset_recomputes_only_the_reset_rows(clips):
+    env = G1InteractiveTrackingVectorEnv(8, TrackingEnvConfig(), motions=clips)
+    env.reset(seed=0)
+    for _ in range(3):
+        last, *_ = env.step(env.reference_action())
+    mask = np.zeros(8, dtype=bool)
+    mask[5] = True
+    obs, _ = env.reset(options={"reset_mask": mask})
+    np.testing.assert_array_equal(obs["policy"][~mask], last["policy"][~mask])
+    full = env.core._run_kernel(np.zeros(8, dtype=bool))[0]  # everything recomputed from the state
+    np.testing.assert_allclose(obs["policy"], full[:, env.core.output_layout["policy"]], atol=1e-6)
+    np.testing.assert_allclose(obs["critic"], full[:, env.core.output_layout["critic"]], atol=1e-6)

@@ -183,6 +183,7 @@ class TrackingCore:
         self.params_vector = np.tile(self.nominal_params.vector(), (b, 1))
         self.episode_metrics = EpisodeMetrics(b)
         self._all_active = np.ones(b, dtype=bool)
+        self._last_obs: np.ndarray | None = None
 
     # ------------------------------------------------------------------ sampling
     @staticmethod
@@ -311,9 +312,19 @@ class TrackingCore:
         """Observations of the current state of every environment (metrics are not accumulated).
 
         Observation noise is drawn only for ``env_ids`` (all when None), so that a partial reset
-        does not consume the random streams of the environments it leaves alone.
+        does not consume the random streams of the environments it leaves alone. After a partial
+        reset of a few environments only their rows are recomputed; the others repeat their last
+        observation (their state has not changed since).
         """
-        return self._observation(self._run_kernel(np.zeros(self.num_envs, dtype=bool))[0], rngs, env_ids)
+        inactive = np.zeros(self.num_envs, dtype=bool)
+        if env_ids is not None and self._last_obs is not None and 4 * len(env_ids) < self.num_envs:
+            obs, _, args = self._kernel_buffers(inactive)
+            obs[:] = self._last_obs
+            for i in env_ids:
+                evaluate_range(int(i), int(i) + 1, *args)
+        else:
+            obs = self._run_kernel(inactive)[0]
+        return self._observation(obs, rngs, env_ids)
 
     def _observation(self, obs: np.ndarray, rngs, env_ids: np.ndarray | None = None) -> dict[str, np.ndarray]:
         policy = obs[:, self.output_layout["policy"]]
@@ -321,6 +332,7 @@ class TrackingCore:
             ids = range(self.num_envs) if env_ids is None else env_ids
             for i in ids:
                 policy[i] += (rngs[i].uniform(-1.0, 1.0, self.policy_dim) * self.obs_noise_scale).astype(np.float32)
+        self._last_obs = obs  # never written again: the next observation is a new array
         return {"policy": policy, "critic": obs[:, self.output_layout["critic"]]}
 
     def _kernel_buffers(self, active: np.ndarray | None) -> tuple[np.ndarray, np.ndarray, tuple]:
