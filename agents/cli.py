@@ -3,6 +3,7 @@ evaluate and export. It lives here because it joins both layers: agents may impo
 never the reverse.
 
     zerowbc train --out-dir runs/tracker --iterations 2000 --num-envs 64 [--variant wo_fc] [--resume]
+    zerowbc train --out-dir runs/tuned --motions DIR --init-from runs/tracker/checkpoint.pt
     zerowbc evaluate --policy runs/tracker/checkpoint.pt --out runs/tracker/eval [--videos]
     zerowbc export --policy runs/tracker/checkpoint.pt --out runs/tracker/export
 """
@@ -16,6 +17,7 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
+from agents.shipped import default_policy_spec
 from zerowbc_envs import cli as env_cli
 
 logger = logging.getLogger(__name__)
@@ -75,6 +77,12 @@ def cmd_export(args: argparse.Namespace) -> int:
 def build_parser() -> argparse.ArgumentParser:
     parser = env_cli.build_parser()
     commands = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+    # The demo runs the shipped tracker when the checkout has one (`--policy feedforward` for the baseline).
+    demo = commands.choices["demo"]
+    demo.set_defaults(policy=default_policy_spec())
+    next(a for a in demo._actions if a.dest == "policy").help = (
+        "'feedforward' (the reference-feedforward baseline) or a policy file "
+        f"(default here: {default_policy_spec()})")
 
     train = commands.add_parser("train", help="train the asymmetric PPO tracker (TorchRL); checkpoints and resumes")
     train.add_argument("--out-dir", dest="out_dir", help="run folder (checkpoint.pt, history.json, tensorboard/)")
@@ -85,6 +93,8 @@ def build_parser() -> argparse.ArgumentParser:
                        ("checkpoint_every", int), ("torch_threads", int)):
         train.add_argument(f"--{name.replace('_', '-')}", dest=name, type=kind)
     train.add_argument("--resume", action="store_true", help="continue the run in --out-dir exactly")
+    train.add_argument("--init-from", dest="init_from",
+                       help="start a new run from another run's checkpoint.pt (model, optimizer, normalizers)")
     train.set_defaults(run=cmd_train)
 
     evaluate = commands.add_parser("evaluate", help="run a policy deterministically over a motion set")

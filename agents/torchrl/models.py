@@ -50,6 +50,11 @@ class RunningNorm(nn.Module):
         self.mean.add_(delta * n / total)
         self.count.copy_(total)
 
+    @torch.no_grad()
+    def reweigh(self, samples: float) -> None:
+        """Keep the moments but count them as at most ``samples`` samples (later updates weigh more)."""
+        self.count.clamp_(max=samples)
+
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         std = torch.sqrt(self.var + self.eps).to(x.dtype)
         return torch.clamp((x - self.mean.to(x.dtype)) / std, -self.clip, self.clip)

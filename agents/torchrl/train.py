@@ -40,6 +40,8 @@ from zerowbc_envs.utils.atomic import atomic_path, atomic_write_text
 
 logger = logging.getLogger(__name__)
 CHECKPOINT_NAME = "checkpoint.pt"
+POLICY_NAME = "policy.pt"  # the actor alone (no optimizer, critic or history): what evaluation and demos load
+POLICY_KEYS = ("format", "iteration", "actor", "config", "structure")
 CHECKPOINT_FORMAT = "zerowbc.tracker"
 
 
@@ -67,6 +69,11 @@ class TrainConfig:
     domain_randomization: bool = True
     observation_noise: bool = True
     checkpoint_every: int = 25
+    # Warm start: a new run (iteration 0, fresh curriculum) from another run's checkpoint, e.g. on a
+    # larger motion set. Its normalizers keep their moments but weigh as this many samples, so that
+    # they follow the new motions instead of the millions of samples of the old ones.
+    init_from: str | None = None
+    init_norm_samples: float = 100_000.0
     out_dir: str = "runs/tracker"
     seed: int = 0
     torch_threads: int | None = None
@@ -108,6 +115,11 @@ def build_modules(structure: dict, action_dim: int, critic_dim: int, config: Mod
 def atomic_torch_save(obj, path: Path) -> None:
     with atomic_path(path) as tmp:
         torch.save(obj, tmp)
+
+
+def policy_state(checkpoint: dict) -> dict:
+    """The part of a training checkpoint that acting needs (a tenth of its size)."""
+    return {k: checkpoint[k] for k in POLICY_KEYS}
 
 
 def gaussian_kl(loc_old: torch.Tensor, scale_old: torch.Tensor, loc: torch.Tensor, scale: torch.Tensor) -> float:
@@ -154,6 +166,8 @@ class Trainer:
         self._writer = None
         if resume:
             self.load(self.out_dir / CHECKPOINT_NAME)
+        elif config.init_from:
+            self.warm_start(Path(config.init_from))
         self.sampler.push_to(self.native)
 
     # ------------------------------------------------------------------ checkpoints
@@ -170,21 +184,41 @@ class Trainer:
 
     def save(self) -> Path:
         path = self.out_dir / CHECKPOINT_NAME
-        atomic_torch_save(self.state_dict(), path)
+        state = self.state_dict()
+        atomic_torch_save(state, path)
+        atomic_torch_save(policy_state(state), self.out_dir / POLICY_NAME)
         return path
 
-    def load(self, path: Path) -> None:
+    def _read_checkpoint(self, path: Path, hint: str) -> dict:
         if not path.is_file():
-            raise FileNotFoundError(f"no checkpoint at {path}; start without --resume or point --out-dir at a run")
+            raise FileNotFoundError(f"no checkpoint at {path}; {hint}")
         state = torch.load(path, weights_only=False)
         if state.get("format") != CHECKPOINT_FORMAT:
             raise ValueError(f"{path} is not a ZeroWBC tracker checkpoint")
+        return state
+
+    def _restore_model(self, state: dict) -> None:
         self.actor_net.load_state_dict(state["actor"])
         self.critic_net.load_state_dict(state["critic"])
         self.optimizer.load_state_dict(state["optimizer"])
         self.learning_rate = state["learning_rate"]
         for group in self.optimizer.param_groups:
             group["lr"] = self.learning_rate
+
+    def warm_start(self, path: Path) -> None:
+        """Model, optimizer and learning rate from ``path``; iteration, history and curriculum start anew."""
+        state = self._read_checkpoint(path, "--init-from must name a checkpoint.pt of an earlier run")
+        ours = {k: {n: (s.start, s.stop) for n, s in v.items()} for k, v in self.native.observation_structure.items()}
+        if state["structure"] != ours or state["config"]["variant"] != self.config.variant:
+            raise ValueError(f"{path} was trained on variant {state['config']['variant']!r} with another "
+                             f"observation layout; warm-start only from the same variant ({self.config.variant!r})")
+        self._restore_model(state)
+        for norm in (self.actor_net.norm, self.critic_net.norm):
+            norm.reweigh(self.config.init_norm_samples)
+
+    def load(self, path: Path) -> None:
+        state = self._read_checkpoint(path, "start without --resume or point --out-dir at a run")
+        self._restore_model(state)
         self.sampler.load_state_dict(state["curriculum"])
         self.iteration = state["iteration"]
         self.history = state["history"]

@@ -28,3 +28,15 @@ def test_train_evaluate_export_and_demo_with_the_policy(tmp_path):
                  "--out", str(tmp_path / "demo")]) == 0
     report = json.loads((tmp_path / "demo" / "stand_metrics.json").read_text())
     assert report["policy"] != "feedforward"
+
+
+def test_demo_runs_the_shipped_policy_when_present(tmp_path, monkeypatch):
+    from agents import shipped
+    from agents.cli import build_parser
+
+    monkeypatch.setattr(shipped, "SHIPPED_POLICY", tmp_path / "absent.pt")
+    assert build_parser().parse_args(["demo"]).policy == "feedforward"
+    (tmp_path / "policy.pt").write_bytes(b"")
+    monkeypatch.setattr(shipped, "SHIPPED_POLICY", tmp_path / "policy.pt")
+    assert build_parser().parse_args(["demo"]).policy == str(tmp_path / "policy.pt")
+    assert build_parser().parse_args(["demo", "--policy", "feedforward"]).policy == "feedforward"

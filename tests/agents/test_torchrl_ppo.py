@@ -12,7 +12,7 @@ import torch
 from agents.evaluate import evaluate, write_results
 from agents.policies import CheckpointPolicy, FeedforwardPolicy
 from agents.torchrl.models import Actor, ActorLayout, FutureMotionEncoder, ModelConfig, RunningNorm
-from agents.torchrl.train import CHECKPOINT_NAME, TrainConfig, Trainer, adapt_learning_rate
+from agents.torchrl.train import CHECKPOINT_NAME, POLICY_NAME, TrainConfig, Trainer, adapt_learning_rate
 
 SMALL = dict(num_envs=4, steps_per_env=8, minibatches=2, epochs=2, checkpoint_every=2,
              model=ModelConfig(actor_hidden=(32,), critic_hidden=(32,), encoder_channels=8, encoder_out=8))
@@ -58,6 +58,39 @@ def test_resume_restores_everything_exactly(trained, tmp_path):
     assert first.sampler.state_dict()["episodes"] == second.sampler.state_dict()["episodes"]
     first.close()
     second.close()
+
+
+def test_warm_start_takes_the_model_and_starts_a_new_run(trained, tmp_path):
+    out, _ = trained
+    source = torch.load(out / CHECKPOINT_NAME, weights_only=False)
+    one_clip = tmp_path / "motions"
+    from zerowbc_envs.motion.builtin import builtin_clips
+
+    builtin_clips()[0].save(one_clip / "only.npz")  # another motion set: the curriculum cannot carry over
+    config = TrainConfig(**SMALL, iterations=1, out_dir=str(tmp_path / "tuned"), motions=str(one_clip),
+                         init_from=str(out / CHECKPOINT_NAME), init_norm_samples=10.0)
+    tuned = Trainer(config)
+    assert tuned.iteration == 0 and tuned.history == [] and tuned.sampler.n_clips == 1
+    assert tuned.learning_rate == source["learning_rate"]
+    for name, tensor in tuned.critic_net.state_dict().items():
+        if not name.startswith("norm."):
+            torch.testing.assert_close(tensor, source["critic"][name])
+    torch.testing.assert_close(tuned.actor_net.norm.mean, source["actor"]["norm.mean"])
+    assert tuned.actor_net.norm.count.item() == 10.0  # reweighed so that the new motions move it
+    tuned.close()
+    with pytest.raises(ValueError, match="same variant"):
+        Trainer(dataclasses.replace(config, variant="wo_fc"))
+    with pytest.raises(FileNotFoundError, match="--init-from"):
+        Trainer(dataclasses.replace(config, init_from=str(tmp_path / "missing.pt")))
+
+
+def test_policy_file_acts_like_the_checkpoint(trained):
+    out, _ = trained
+    assert (out / POLICY_NAME).stat().st_size < (out / CHECKPOINT_NAME).stat().st_size / 2
+    obs = torch.randn(8, 880)
+    full, slim = CheckpointPolicy(out / CHECKPOINT_NAME), CheckpointPolicy(out / POLICY_NAME)
+    assert slim.iteration == full.iteration and slim.variant == full.variant
+    torch.testing.assert_close(slim.module(obs), full.module(obs))
 
 
 def test_missing_checkpoint_is_a_clear_error(tmp_path):

@@ -3,8 +3,9 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
-from generation.data.heldout import EASY_TASKS, heldout_easy_clips, main
+from generation.data.heldout import EASY_TASKS, MAX_PER_TASK, easy_clips, heldout_easy_clips, main, split_seeds
 from zerowbc_envs.motion.builtin import builtin_names
 from zerowbc_envs.motion.difficulty import grade_clip
 from zerowbc_envs.motion.library import MotionLibrary
@@ -20,3 +21,16 @@ def test_heldout_set_is_deterministic_easy_and_new(tmp_path):
     assert all(grade_clip(c).rating <= 3 for c in clips)  # turning in place rates 3 (the table: 2-4)
     assert main([str(tmp_path), "--per-task", "1"]) == 0
     assert len(MotionLibrary.from_folder(tmp_path)) == len(EASY_TASKS)
+
+
+def test_train_and_heldout_splits_never_share_a_seed(tmp_path):
+    train = {s for seeds in split_seeds("train", MAX_PER_TASK).values() for s in seeds}
+    heldout = {s for seeds in split_seeds("heldout", MAX_PER_TASK).values() for s in seeds}
+    assert len(train) == len(heldout) == MAX_PER_TASK * len(EASY_TASKS) and not train & heldout
+    with pytest.raises(ValueError, match="overlap"):
+        split_seeds("train", MAX_PER_TASK + 1)
+    clips = easy_clips("train", per_task=1)
+    assert [c.name for c in clips] == [f"{task}_train_0" for task in EASY_TASKS]
+    assert not np.allclose(clips[0].joint_pos[:50], heldout_easy_clips(per_task=1)[0].joint_pos[:50])
+    assert main([str(tmp_path), "--split", "train", "--per-task", "1", "--with-builtin"]) == 0
+    assert len(MotionLibrary.from_folder(tmp_path)) == len(EASY_TASKS) + len(builtin_names())
