@@ -90,7 +90,8 @@ def build_parser() -> argparse.ArgumentParser:
     train.add_argument("--motions", help="'builtin', a motion file or a folder")
     for name, kind in (("iterations", int), ("num_envs", int), ("steps_per_env", int), ("epochs", int),
                        ("minibatches", int), ("learning_rate", float), ("entropy", float), ("seed", int),
-                       ("checkpoint_every", int), ("torch_threads", int)):
+                       ("checkpoint_every", int), ("torch_threads", int),
+                       ("reset_noise_scale", float)):
         train.add_argument(f"--{name.replace('_', '-')}", dest=name, type=kind)
     train.add_argument("--resume", action="store_true", help="continue the run in --out-dir exactly")
     train.add_argument("--init-from", dest="init_from",

@@ -32,6 +32,7 @@ from zerowbc_envs.curriculum.sampler import CurriculumConfig, CurriculumSampler
 from zerowbc_envs.tasks.tracking.config import (
     DomainRandomizationConfig,
     ObservationNoiseConfig,
+    ResetNoiseConfig,
     TrackingEnvConfig,
     ablation,
 )
@@ -68,6 +69,7 @@ class TrainConfig:
     clip_negative_rewards: bool = True  # see RewardConfig.clip_negative
     domain_randomization: bool = True
     observation_noise: bool = True
+    reset_noise_scale: float = 1.0  # multiplies the reference-state-initialization noise (ResetNoiseConfig)
     checkpoint_every: int = 25
     # Warm start: a new run (iteration 0, fresh curriculum) from another run's checkpoint, e.g. on a
     # larger motion set. Its normalizers keep their moments but weigh as this many samples, so that
@@ -89,6 +91,7 @@ class TrainConfig:
             motions=self.motions,
             domain_randomization=DomainRandomizationConfig(enabled=self.domain_randomization),
             observation_noise=ObservationNoiseConfig(enabled=self.observation_noise),
+            reset_noise=ResetNoiseConfig(scale=self.reset_noise_scale),
         )
         config = ablation(self.variant, base)
         return dataclasses.replace(config, rewards=dataclasses.replace(config.rewards,
@@ -115,6 +118,19 @@ def build_modules(structure: dict, action_dim: int, critic_dim: int, config: Mod
 def atomic_torch_save(obj, path: Path) -> None:
     with atomic_path(path) as tmp:
         torch.save(obj, tmp)
+
+
+# Settings of one sitting that do not change what is trained; a resume may change them silently.
+SITTING_FIELDS = ("iterations", "out_dir", "checkpoint_every", "torch_threads", "tensorboard",
+                  "init_from", "init_norm_samples")
+
+
+def config_changes(saved: dict, config: TrainConfig) -> dict[str, list]:
+    """Training settings that a resumed run changes: ``{field: [saved, new]}``."""
+    defaults = dataclasses.asdict(TrainConfig())  # fields newer than the checkpoint had their defaults
+    new = dataclasses.asdict(config)
+    return {k: [saved.get(k, defaults[k]), v] for k, v in new.items()
+            if k not in SITTING_FIELDS and saved.get(k, defaults[k]) != v}
 
 
 def policy_state(checkpoint: dict) -> dict:
@@ -163,6 +179,7 @@ class Trainer:
         self.sampler = CurriculumSampler.from_clips(self.native.core.clips, curriculum)
         self.iteration = 0
         self.history: list[dict] = []
+        self.config_changes: list[dict] = []  # settings changed on resume, with the iteration
         self._writer = None
         if resume:
             self.load(self.out_dir / CHECKPOINT_NAME)
@@ -177,6 +194,7 @@ class Trainer:
             "actor": self.actor_net.state_dict(), "critic": self.critic_net.state_dict(),
             "optimizer": self.optimizer.state_dict(), "curriculum": self.sampler.state_dict(),
             "config": dataclasses.asdict(self.config), "history": self.history,
+            "config_changes": self.config_changes,
             "torch_rng": torch.get_rng_state(),
             "structure": {k: {n: (s.start, s.stop) for n, s in v.items()}
                           for k, v in self.native.observation_structure.items()},
@@ -222,6 +240,11 @@ class Trainer:
         self.sampler.load_state_dict(state["curriculum"])
         self.iteration = state["iteration"]
         self.history = state["history"]
+        self.config_changes = state.get("config_changes", [])
+        changed = config_changes(state["config"], self.config)
+        if changed:
+            logger.warning("resuming %s at iteration %d with changed settings %s", path, self.iteration, changed)
+            self.config_changes.append({"iteration": self.iteration, "changes": changed})
         torch.set_rng_state(state["torch_rng"])
 
     # ------------------------------------------------------------------ training

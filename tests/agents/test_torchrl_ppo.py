@@ -93,6 +93,21 @@ def test_policy_file_acts_like_the_checkpoint(trained):
     torch.testing.assert_close(slim.module(obs), full.module(obs))
 
 
+def test_resume_with_changed_settings_records_them(trained, tmp_path):
+    import shutil
+
+    out, _ = trained
+    run = tmp_path / "run"
+    shutil.copytree(out, run)
+    changed = Trainer(TrainConfig(**SMALL, iterations=9, out_dir=str(run), reset_noise_scale=0.5),
+                      resume=True)
+    at = torch.load(run / CHECKPOINT_NAME, weights_only=False)["iteration"]
+    assert changed.config_changes == [{"iteration": at, "changes": {"reset_noise_scale": [1.0, 0.5]}}]
+    assert changed.native.core.config.reset_noise.scale == 0.5
+    assert changed.state_dict()["config_changes"] == changed.config_changes
+    changed.close()
+
+
 def test_missing_checkpoint_is_a_clear_error(tmp_path):
     with pytest.raises(FileNotFoundError, match="no checkpoint"):
         Trainer(TrainConfig(**SMALL, out_dir=str(tmp_path)), resume=True)
