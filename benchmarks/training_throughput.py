@@ -1,8 +1,9 @@
 """Environment steps per second while training (TorchRL PPO) against stepping the same vector env alone.
 
-Run: ``python benchmarks/training_throughput.py [--num-envs 64] [--iterations 6]``. Prints the
-collection, update and total time per iteration and the ratio of training to stepping-only
-throughput at the same batch size (the issue's target is 0.7).
+Run: ``python benchmarks/training_throughput.py [--num-envs 64] [--iterations 6] [--epochs 5]``.
+Prints the collection, update and total time per iteration and the ratio of training to
+stepping-only throughput at the same batch size (the issue's target is 0.7), and the bound that
+the collection alone sets on it (the ratio with a free update).
 """
 
 from __future__ import annotations
@@ -23,10 +24,11 @@ def main() -> None:
     parser.add_argument("--num-envs", type=int, default=64)
     parser.add_argument("--steps-per-env", type=int, default=24)
     parser.add_argument("--iterations", type=int, default=6)
+    parser.add_argument("--epochs", type=int, default=TrainConfig.epochs)
     args = parser.parse_args()
     with tempfile.TemporaryDirectory() as out:
-        config = TrainConfig(num_envs=args.num_envs, steps_per_env=args.steps_per_env, out_dir=out,
-                             tensorboard=False)
+        config = TrainConfig(num_envs=args.num_envs, steps_per_env=args.steps_per_env, epochs=args.epochs,
+                             out_dir=out, tensorboard=False)
         trainer = Trainer(config)
         frames = args.num_envs * args.steps_per_env
         collector = Collector(trainer.env, trainer.actor, frames_per_batch=frames,
@@ -63,6 +65,8 @@ def main() -> None:
     print(f"| PPO update (GAE, {config.epochs} epochs x {config.minibatches} minibatches) | {update:.3f} |")
     print(f"\ntraining: {training:.0f} env steps/s; stepping only: {stepping:.0f} env steps/s; "
           f"ratio {training / stepping:.2f} (target 0.70)")
+    print(f"collection alone: {frames / collect:.0f} env steps/s, ratio {frames / collect / stepping:.2f} "
+          "(the bound with a free update)")
 
 
 if __name__ == "__main__":

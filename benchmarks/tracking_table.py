@@ -1,0 +1,71 @@
+"""The paper's joint-level tracking table (MPJPE, MPJAE, MPJVE, MPIPE, MPIVE) on motion sets we have.
+
+Every policy runs deterministically over every clip of each motion set (``agents.evaluate``:
+first frame, no noise, until the clip ends or the robot fails), beside the reference-feedforward
+baseline. Two columns the paper leaves out are added because the metrics are means over the part
+of each clip before a fall: the share of clips the policy stays up through and the share of clip
+time completed. Without them a policy that falls sooner could look better.
+
+    python benchmarks/tracking_table.py --motions builtin --motions runs/heldout_easy \\
+        --policy ours=checkpoints/tracker_cpu/policy.pt [--policy wo_fc=runs/wo_fc/policy.pt] \\
+        [--out outputs/tracking_table]
+
+The paper's rows (GMT, SONIC, the ablations) come from trackers trained on two GPUs for 14 days;
+the ablation rows here need a checkpoint of each variant (``zerowbc train --variant wo_fc``, ...).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+from agents.evaluate import evaluate
+from agents.policies import FeedforwardPolicy, load_policy
+from zerowbc_envs.metrics import METRIC_NAMES
+from zerowbc_envs.utils.atomic import atomic_write_text
+
+BASELINE = "reference feedforward"
+
+
+def parse_policy(text: str) -> tuple[str, str]:
+    label, sep, path = text.partition("=")
+    if not sep or not label or not path:
+        raise argparse.ArgumentTypeError(f"--policy takes LABEL=PATH, got {text!r}")
+    return label, path
+
+
+def table(results: dict[str, dict[str, dict]]) -> str:
+    """Markdown in the paper's layout: one block of rows per motion set."""
+    head = ["Data", "Method", *(m.upper() for m in METRIC_NAMES), "stays up", "completed"]
+    lines = ["| " + " | ".join(head) + " |", "|---|---|" + "---:|" * (len(head) - 2)]
+    for data, by_policy in results.items():
+        for label, result in by_policy.items():
+            mean = result["mean"]
+            up = sum(c["success"] for c in result["per_clip"].values())
+            cells = [data, label, *(f"{mean[m]:.4f}" for m in METRIC_NAMES),
+                     f"{up}/{len(result['per_clip'])}", f"{mean['completed']:.2f}"]
+            lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--motions", action="append", help="'builtin' or a folder of clips (repeatable)")
+    parser.add_argument("--policy", action="append", type=parse_policy, default=[], metavar="LABEL=PATH")
+    parser.add_argument("--out", type=Path, help="folder for tracking_table.md and tracking_table.json")
+    args = parser.parse_args(argv)
+    policies = {BASELINE: FeedforwardPolicy(), **{label: load_policy(path) for label, path in args.policy}}
+    results = {data: {label: evaluate(policy, motions=data) for label, policy in policies.items()}
+               for data in args.motions or ["builtin"]}
+    text = table(results)
+    print(text)
+    if args.out:
+        atomic_write_text(args.out / "tracking_table.md", text)
+        atomic_write_text(args.out / "tracking_table.json", json.dumps(results, indent=2))
+        print(f"written: {args.out / 'tracking_table.md'}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,47 @@
+"""benchmarks/tracking_table.py: the paper's table layout, baseline beside the given policies."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+from pathlib import Path
+
+import pytest
+
+from agents.torchrl.models import ModelConfig
+from agents.torchrl.train import POLICY_NAME, TrainConfig, Trainer
+from zerowbc_envs.motion.builtin import builtin_clips
+
+SCRIPT = Path(__file__).resolve().parents[2] / "benchmarks" / "tracking_table.py"
+
+
+def load_script():
+    spec = importlib.util.spec_from_file_location("tracking_table", SCRIPT)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_table_rows_for_baseline_and_policy(tmp_path):
+    script = load_script()
+    motions = tmp_path / "motions"
+    stand = next(c for c in builtin_clips() if c.name == "stand")
+    stand.save(motions / "stand.npz")
+    run = tmp_path / "run"
+    trainer = Trainer(TrainConfig(num_envs=2, steps_per_env=8, minibatches=1, epochs=1, iterations=1,
+                                  out_dir=str(run), tensorboard=False, motions=str(motions),
+                                  model=ModelConfig(actor_hidden=(16,), critic_hidden=(16,), encoder_channels=4,
+                                                    encoder_out=4)))
+    trainer.train(progress=False)
+    trainer.close()
+    assert script.main(["--motions", str(motions), "--policy", f"tiny={run / POLICY_NAME}",
+                        "--out", str(tmp_path / "out")]) == 0
+    results = json.loads((tmp_path / "out" / "tracking_table.json").read_text())
+    rows = results[str(motions)]
+    assert list(rows) == [script.BASELINE, "tiny"]
+    assert list(rows["tiny"]["per_clip"]) == ["stand"]
+    lines = (tmp_path / "out" / "tracking_table.md").read_text().splitlines()
+    assert lines[0].startswith("| Data | Method | MPJPE | MPJAE | MPJVE | MPIPE | MPIVE | stays up |")
+    assert len(lines) == 4 and "| tiny |" in lines[3]
+    with pytest.raises(SystemExit):
+        script.main(["--policy", "no-equals-sign"])
