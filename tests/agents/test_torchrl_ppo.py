@@ -202,3 +202,22 @@ def test_gaussian_kl_matches_torch():
     expected = torch.distributions.kl_divergence(torch.distributions.Normal(loc0, scale0),
                                                  torch.distributions.Normal(loc1, scale1)).sum(-1).mean()
     assert gaussian_kl(loc0, scale0, loc1, scale1) == pytest.approx(float(expected), rel=1e-5)
+
+
+def test_training_curve_of_a_chain_of_runs(trained, tmp_path):
+    import csv
+
+    from agents.torchrl.curve import chain_rows, main
+
+    out, _ = trained
+    n = len(json.loads((out / "history.json").read_text()))
+    rows = chain_rows([out, out])
+    assert [r["iteration"] for r in rows] == list(range(1, 2 * n + 1))
+    assert [r["stage"] for r in rows] == [1] * n + [2] * n
+    assert rows[-1]["env_steps"] == 2 * n * SMALL["num_envs"] * SMALL["steps_per_env"]
+    assert main([str(out), "--out", str(tmp_path)]) == 0
+    with open(tmp_path / "curve.csv") as handle:
+        assert len(list(csv.DictReader(handle))) == n
+    assert (tmp_path / "curve.png").stat().st_size > 1000
+    with pytest.raises(FileNotFoundError, match="zerowbc train"):
+        chain_rows([tmp_path / "nothing"])
