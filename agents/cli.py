@@ -58,8 +58,12 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         from agents.policies import FeedforwardPolicy
 
         policy = FeedforwardPolicy()
-    results = evaluate(policy, motions=args.motions, clips=args.clip, seed=args.seed,
-                       video_dir=Path(args.out) / "videos" if args.videos else None)
+    try:
+        results = evaluate(policy, motions=args.motions, clips=args.clip, seed=args.seed,
+                           video_dir=Path(args.out) / "videos" if args.videos else None,
+                           episodes=args.episodes, reset_noise_scale=args.reset_noise_scale)
+    except ValueError as error:
+        raise env_cli.CLIError(str(error)) from error
     json_path, _ = write_results(results, args.out)
     print(to_markdown(results))
     print(f"written: {json_path}")
@@ -105,6 +109,9 @@ def build_parser() -> argparse.ArgumentParser:
     evaluate.add_argument("--seed", type=int, default=0)
     evaluate.add_argument("--out", default="outputs/evaluation")
     evaluate.add_argument("--videos", action="store_true", help="also write one video per clip")
+    evaluate.add_argument("--episodes", type=int, default=1, help="episodes per clip (needs --reset-noise-scale)")
+    evaluate.add_argument("--reset-noise-scale", dest="reset_noise_scale", type=float, default=0.0,
+                          help="perturb each start state by the training reset noise times this (default 0)")
     evaluate.set_defaults(run=cmd_evaluate)
 
     export = commands.add_parser("export", help="write policy.onnx and its layout manifest policy.json")

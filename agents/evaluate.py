@@ -1,7 +1,8 @@
 """Deterministic evaluation of a tracking policy over a motion set: per-clip and mean metrics.
 
 Each clip is played from its first frame with no reset noise, no domain randomization and no
-observation noise, until it ends or the robot fails. Reported per clip and as means: MPJPE,
+observation noise, until it ends or the robot fails; optionally several episodes per clip from
+perturbed start states (the training reset noise, scaled). Reported per clip and as means: MPJPE,
 MPJAE, MPJVE, MPIPE, MPIVE (the episode means of the env's per-step metrics), success (no
 termination) and the fraction of the clip completed.
 """
@@ -20,17 +21,45 @@ from zerowbc_envs.tasks.tracking.env import G1InteractiveTrackingEnv
 from zerowbc_envs.utils.atomic import atomic_path, atomic_write_text
 
 
-def evaluation_config(policy: Policy, motions: str = "builtin", render_size=(360, 480)) -> TrackingEnvConfig:
+def evaluation_config(policy: Policy, motions: str = "builtin", render_size=(360, 480),
+                      reset_noise_scale: float = 0.0) -> TrackingEnvConfig:
     variant = policy.variant if isinstance(policy, CheckpointPolicy) else "ours"
-    base = TrackingEnvConfig(motions=motions, reset_noise=ResetNoiseConfig(scale=0.0), episode_length_s=600.0,
-                             render_size=render_size)
+    base = TrackingEnvConfig(motions=motions, reset_noise=ResetNoiseConfig(scale=reset_noise_scale),
+                             episode_length_s=600.0, render_size=render_size)
     return ablation(variant, base)
 
 
+def run_episode(env: G1InteractiveTrackingEnv, policy: Policy, clip: str, seed: int, frames: list | None) -> dict:
+    """One episode of ``clip`` from its first frame; its mean metrics, success and completion."""
+    obs, _ = env.reset(seed=seed, options={"clip": clip, "start_frame": 0})
+    if frames is not None:
+        frames.append(env.render())
+    while True:
+        obs, _, terminated, truncated, info = env.step(policy(env, obs))
+        if frames is not None:
+            frames.append(env.render())
+        if terminated or truncated:
+            break
+    episode = info["motion_episode"]
+    length = env.core.bank.lengths[env.core.bank.names.index(clip)] - 1
+    return {**{k: float(episode[k]) for k in METRIC_NAMES}, "success": bool(episode["success"]),
+            "steps": int(episode["length"]), "completed": float(episode["length"] / max(length, 1)),
+            "termination": next((k for k, v in info["termination"].items() if v), None)}
+
+
 def evaluate(policy: Policy, motions: str = "builtin", clips: list[str] | None = None, seed: int = 0,
-             video_dir: str | Path | None = None) -> dict:
-    """Run ``policy`` over the clips; returns {"per_clip": {...}, "mean": {...}, ...}."""
-    config = evaluation_config(policy, motions)
+             video_dir: str | Path | None = None, episodes: int = 1, reset_noise_scale: float = 0.0) -> dict:
+    """Run ``policy`` over the clips; returns {"per_clip": {...}, "mean": {...}, ...}.
+
+    With ``reset_noise_scale`` > 0 each clip's start state is perturbed (the training reset noise
+    times the scale) and ``episodes`` seeds per clip are run; per-clip values are then means over
+    the episodes and ``success`` is the share of episodes without a failure.
+    """
+    if episodes < 1:
+        raise ValueError(f"episodes must be >= 1, got {episodes}")
+    if episodes > 1 and reset_noise_scale == 0.0:
+        raise ValueError("without reset noise every episode of a clip is the same; set reset_noise_scale > 0")
+    config = evaluation_config(policy, motions, reset_noise_scale=reset_noise_scale)
     env = G1InteractiveTrackingEnv(config, render_mode="rgb_array" if video_dir else None)
     names = clips or list(env.clip_names)
     unknown = sorted(set(names) - set(env.clip_names))
@@ -38,29 +67,24 @@ def evaluate(policy: Policy, motions: str = "builtin", clips: list[str] | None =
         raise ValueError(f"unknown clips {unknown}; available: {list(env.clip_names)}")
     per_clip = {}
     for name in names:
-        obs, _ = env.reset(seed=seed, options={"clip": name, "start_frame": 0})
-        frames = [env.render()] if video_dir else []
-        while True:
-            obs, _, terminated, truncated, info = env.step(policy(env, obs))
-            if video_dir:
-                frames.append(env.render())
-            if terminated or truncated:
-                break
-        episode = info["motion_episode"]
-        length = env.core.bank.lengths[env.core.bank.names.index(name)] - 1
-        per_clip[name] = {
-            **{k: episode[k] for k in METRIC_NAMES},
-            "success": bool(episode["success"]), "steps": int(episode["length"]),
-            "completed": float(episode["length"] / max(length, 1)),
-            "termination": next((k for k, v in info["termination"].items() if v), None),
-        }
-        if video_dir:
-            write_video(Path(video_dir) / f"{name}.mp4", frames, env.metadata["render_fps"])
+        runs = []
+        for k in range(episodes):
+            frames = [] if video_dir and k == 0 else None
+            runs.append(run_episode(env, policy, name, seed + k, frames))
+            if frames:
+                write_video(Path(video_dir) / f"{name}.mp4", frames, env.metadata["render_fps"])
+        if episodes == 1:
+            per_clip[name] = runs[0]
+        else:
+            per_clip[name] = {**{k: float(np.mean([r[k] for r in runs])) for k in (*METRIC_NAMES, "completed")},
+                              "success": float(np.mean([r["success"] for r in runs])), "episodes": episodes,
+                              "terminations": [r["termination"] for r in runs]}
     env.close()
     mean = {k: float(np.mean([c[k] for c in per_clip.values()])) for k in METRIC_NAMES}
     mean["success_rate"] = float(np.mean([c["success"] for c in per_clip.values()]))
     mean["completed"] = float(np.mean([c["completed"] for c in per_clip.values()]))
-    return {"policy": policy.name, "motions": motions, "seed": seed, "per_clip": per_clip, "mean": mean}
+    return {"policy": policy.name, "motions": motions, "seed": seed, "episodes": episodes,
+            "reset_noise_scale": reset_noise_scale, "per_clip": per_clip, "mean": mean}
 
 
 def write_video(path: Path, frames: list[np.ndarray], fps: int) -> None:
@@ -72,11 +96,15 @@ def write_video(path: Path, frames: list[np.ndarray], fps: int) -> None:
 
 def to_markdown(results: dict) -> str:
     header = "| clip | " + " | ".join(METRIC_NAMES) + " | success | completed |"
-    lines = [f"Policy `{results['policy']}` on `{results['motions']}` (seed {results['seed']})", "", header,
+    setting = f"seed {results['seed']}"
+    if results.get("episodes", 1) > 1:
+        setting += f", {results['episodes']} episodes per clip, reset noise x{results['reset_noise_scale']:g}"
+    lines = [f"Policy `{results['policy']}` on `{results['motions']}` ({setting})", "", header,
              "|---|" + "---:|" * (len(METRIC_NAMES) + 2)]
     for name, clip in results["per_clip"].items():
         values = " | ".join(f"{clip[k]:.4f}" for k in METRIC_NAMES)
-        lines.append(f"| {name} | {values} | {'yes' if clip['success'] else 'no'} | {clip['completed']:.2f} |")
+        success = ("yes" if clip["success"] else "no") if isinstance(clip["success"], bool) else f"{clip['success']:.2f}"
+        lines.append(f"| {name} | {values} | {success} | {clip['completed']:.2f} |")
     mean = results["mean"]
     values = " | ".join(f"{mean[k]:.4f}" for k in METRIC_NAMES)
     lines.append(f"| **mean** | {values} | {mean['success_rate']:.2f} | {mean['completed']:.2f} |")

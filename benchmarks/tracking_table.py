@@ -37,14 +37,16 @@ def parse_policy(text: str) -> tuple[str, str]:
 
 def table(results: dict[str, dict[str, dict]]) -> str:
     """Markdown in the paper's layout: one block of rows per motion set."""
-    head = ["Data", "Method", *(m.upper() for m in METRIC_NAMES), "stays up", "completed"]
+    head = ["Data", "Method", *(m.upper() for m in METRIC_NAMES), "stays up (episodes)", "completed"]
     lines = ["| " + " | ".join(head) + " |", "|---|---|" + "---:|" * (len(head) - 2)]
     for data, by_policy in results.items():
         for label, result in by_policy.items():
             mean = result["mean"]
-            up = sum(c["success"] for c in result["per_clip"].values())
-            cells = [data, label, *(f"{mean[m]:.4f}" for m in METRIC_NAMES),
-                     f"{up}/{len(result['per_clip'])}", f"{mean['completed']:.2f}"]
+            clips = result["per_clip"].values()
+            total = sum(c.get("episodes", 1) for c in clips)
+            up = round(sum(c["success"] * c.get("episodes", 1) for c in clips))
+            cells = [data, label, *(f"{mean[m]:.4f}" for m in METRIC_NAMES), f"{up}/{total}",
+                     f"{mean['completed']:.2f}"]
             lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
 
@@ -53,10 +55,15 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--motions", action="append", help="'builtin' or a folder of clips (repeatable)")
     parser.add_argument("--policy", action="append", type=parse_policy, default=[], metavar="LABEL=PATH")
+    parser.add_argument("--clip", action="append", help="only these clips of every motion set (repeatable)")
+    parser.add_argument("--episodes", type=int, default=1, help="episodes per clip (needs --reset-noise-scale)")
+    parser.add_argument("--reset-noise-scale", type=float, default=0.0)
     parser.add_argument("--out", type=Path, help="folder for tracking_table.md and tracking_table.json")
     args = parser.parse_args(argv)
     policies = {BASELINE: FeedforwardPolicy(), **{label: load_policy(path) for label, path in args.policy}}
-    results = {data: {label: evaluate(policy, motions=data) for label, policy in policies.items()}
+    results = {data: {label: evaluate(policy, motions=data, clips=args.clip, episodes=args.episodes,
+                                      reset_noise_scale=args.reset_noise_scale)
+                      for label, policy in policies.items()}
                for data in args.motions or ["builtin"]}
     text = table(results)
     print(text)

@@ -221,3 +221,15 @@ def test_training_curve_of_a_chain_of_runs(trained, tmp_path):
     assert (tmp_path / "curve.png").stat().st_size > 1000
     with pytest.raises(FileNotFoundError, match="zerowbc train"):
         chain_rows([tmp_path / "nothing"])
+
+
+def test_evaluation_over_perturbed_starts():
+    clean = evaluate(FeedforwardPolicy(), clips=["stand"])
+    noisy = evaluate(FeedforwardPolicy(), clips=["stand"], episodes=2, reset_noise_scale=1.0)
+    row = noisy["per_clip"]["stand"]
+    assert row["episodes"] == 2 and len(row["terminations"]) == 2 and 0.0 <= row["success"] <= 1.0
+    assert row["mpjpe"] != clean["per_clip"]["stand"]["mpjpe"]  # the starts were perturbed
+    again = evaluate(FeedforwardPolicy(), clips=["stand"], episodes=2, reset_noise_scale=1.0)
+    assert again["per_clip"]["stand"]["mpjpe"] == row["mpjpe"]  # seeded
+    with pytest.raises(ValueError, match="reset_noise_scale"):
+        evaluate(FeedforwardPolicy(), clips=["stand"], episodes=3)

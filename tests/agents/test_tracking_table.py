@@ -41,7 +41,7 @@ def test_table_rows_for_baseline_and_policy(tmp_path):
     assert list(rows) == [script.BASELINE, "tiny"]
     assert list(rows["tiny"]["per_clip"]) == ["stand"]
     lines = (tmp_path / "out" / "tracking_table.md").read_text().splitlines()
-    assert lines[0].startswith("| Data | Method | MPJPE | MPJAE | MPJVE | MPIPE | MPIVE | stays up |")
+    assert lines[0].startswith("| Data | Method | MPJPE | MPJAE | MPJVE | MPIPE | MPIVE | stays up (episodes) |")
     assert len(lines) == 4 and "| tiny |" in lines[3]
     with pytest.raises(SystemExit):
         script.main(["--policy", "no-equals-sign"])
