@@ -2,11 +2,13 @@
 
 The built-in clips are robot motions authored in code; these are human motions of the same easy
 kinds (idle, arm raises, waves, turning in place: ratings 1-3) from the procedural generator,
-retargeted to the G1. Two splits draw from disjoint generator seeds, so a tracker can train on
-one (with the built-in clips) and be evaluated on clips it never saw:
+retargeted to the G1. The splits draw from disjoint generator seeds, so a tracker can train on
+one (with the built-in clips), pick its checkpoint on another (val) and be evaluated on clips
+it never saw (heldout):
 
     python -m generation.data.heldout OUT_DIR [--per-task 3]                        # held-out set
     python -m generation.data.heldout OUT_DIR --split train --per-task 16 [--with-builtin]
+    python -m generation.data.heldout OUT_DIR --split val
 """
 
 from __future__ import annotations
@@ -24,7 +26,7 @@ from zerowbc_envs.motion.clip import MotionClip
 
 EASY_TASKS: tuple[str, ...] = ("idle", "arm_raise", "wave", "turn_in_place")
 # Clip k of task t uses seed SPLIT_SEEDS[split] + TASK_STRIDE * t + k; the ranges never meet.
-SPLIT_SEEDS = {"train": 0, "heldout": 1000}
+SPLIT_SEEDS = {"train": 0, "heldout": 1000, "val": 2000}
 TASK_STRIDE = 100
 MAX_PER_TASK = TASK_STRIDE
 

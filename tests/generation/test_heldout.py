@@ -24,9 +24,10 @@ def test_heldout_set_is_deterministic_easy_and_new(tmp_path):
 
 
 def test_train_and_heldout_splits_never_share_a_seed(tmp_path):
-    train = {s for seeds in split_seeds("train", MAX_PER_TASK).values() for s in seeds}
-    heldout = {s for seeds in split_seeds("heldout", MAX_PER_TASK).values() for s in seeds}
-    assert len(train) == len(heldout) == MAX_PER_TASK * len(EASY_TASKS) and not train & heldout
+    seeds = {split: {s for task_seeds in split_seeds(split, MAX_PER_TASK).values() for s in task_seeds}
+             for split in ("train", "val", "heldout")}
+    assert all(len(s) == MAX_PER_TASK * len(EASY_TASKS) for s in seeds.values())
+    assert not seeds["train"] & seeds["heldout"] and not seeds["val"] & (seeds["train"] | seeds["heldout"])
     with pytest.raises(ValueError, match="overlap"):
         split_seeds("train", MAX_PER_TASK + 1)
     clips = easy_clips("train", per_task=1)
