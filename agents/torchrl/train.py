@@ -196,9 +196,11 @@ class Trainer:
             "config": dataclasses.asdict(self.config), "history": self.history,
             "config_changes": self.config_changes,
             "torch_rng": torch.get_rng_state(),
-            "structure": {k: {n: (s.start, s.stop) for n, s in v.items()}
-                          for k, v in self.native.observation_structure.items()},
+            "structure": self._structure_bounds(),
         }
+
+    def _structure_bounds(self) -> dict:
+        return {k: {n: (s.start, s.stop) for n, s in v.items()} for k, v in self.native.observation_structure.items()}
 
     def save(self) -> Path:
         path = self.out_dir / CHECKPOINT_NAME
@@ -226,8 +228,7 @@ class Trainer:
     def warm_start(self, path: Path) -> None:
         """Model, optimizer and learning rate from ``path``; iteration, history and curriculum start anew."""
         state = self._read_checkpoint(path, "--init-from must name a checkpoint.pt of an earlier run")
-        ours = {k: {n: (s.start, s.stop) for n, s in v.items()} for k, v in self.native.observation_structure.items()}
-        if state["structure"] != ours or state["config"]["variant"] != self.config.variant:
+        if state["structure"] != self._structure_bounds() or state["config"]["variant"] != self.config.variant:
             raise ValueError(f"{path} was trained on variant {state['config']['variant']!r} with another "
                              f"observation layout; warm-start only from the same variant ({self.config.variant!r})")
         self._restore_model(state)
