@@ -33,7 +33,10 @@ def _train_overrides(args: argparse.Namespace) -> dict:
     from agents.torchrl.train import TrainConfig
 
     names = {f.name for f in dataclasses.fields(TrainConfig)}
-    return {k: v for k, v in vars(args).items() if k in names and v is not None}
+    overrides = {k: v for k, v in vars(args).items() if k in names and v is not None}
+    if "lr_bounds" in overrides:
+        overrides["lr_bounds"] = tuple(overrides["lr_bounds"])
+    return overrides
 
 
 def cmd_train(args: argparse.Namespace) -> int:
@@ -95,8 +98,10 @@ def build_parser() -> argparse.ArgumentParser:
     for name, kind in (("iterations", int), ("num_envs", int), ("steps_per_env", int), ("epochs", int),
                        ("minibatches", int), ("learning_rate", float), ("entropy", float), ("seed", int),
                        ("checkpoint_every", int), ("torch_threads", int),
-                       ("reset_noise_scale", float)):
+                       ("reset_noise_scale", float), ("kl_target", float)):
         train.add_argument(f"--{name.replace('_', '-')}", dest=name, type=kind)
+    train.add_argument("--lr-bounds", dest="lr_bounds", type=float, nargs=2, metavar=("LOW", "HIGH"),
+                       help="range of the KL-adaptive learning rate")
     train.add_argument("--resume", action="store_true", help="continue the run in --out-dir exactly")
     train.add_argument("--init-from", dest="init_from",
                        help="start a new run from another run's checkpoint.pt (model, optimizer, normalizers)")

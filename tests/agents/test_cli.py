@@ -40,3 +40,14 @@ def test_demo_runs_the_shipped_policy_when_present(tmp_path, monkeypatch):
     monkeypatch.setattr(shipped, "SHIPPED_POLICY", tmp_path / "policy.pt")
     assert build_parser().parse_args(["demo"]).policy == str(tmp_path / "policy.pt")
     assert build_parser().parse_args(["demo", "--policy", "feedforward"]).policy == "feedforward"
+
+
+def test_train_overrides_reach_the_config():
+    from agents.cli import _train_overrides, build_parser
+    from agents.torchrl.train import TrainConfig
+
+    args = build_parser().parse_args(["train", "--lr-bounds", "1e-6", "1e-2", "--kl-target", "0.005",
+                                      "--reset-noise-scale", "0.3", "--init-from", "run/checkpoint.pt"])
+    config = TrainConfig(**_train_overrides(args))
+    assert config.lr_bounds == (1e-6, 1e-2) and config.kl_target == 0.005
+    assert config.env_config().reset_noise.scale == 0.3 and config.init_from == "run/checkpoint.pt"
