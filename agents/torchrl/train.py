@@ -138,6 +138,11 @@ def policy_state(checkpoint: dict) -> dict:
     return {k: checkpoint[k] for k in POLICY_KEYS}
 
 
+def warm_start_state(checkpoint: dict) -> dict:
+    """What ``--init-from`` needs to continue from a checkpoint: the models, without optimizer or history."""
+    return {k: checkpoint[k] for k in (*POLICY_KEYS, "critic", "learning_rate")}
+
+
 def gaussian_kl(loc_old: torch.Tensor, scale_old: torch.Tensor, loc: torch.Tensor, scale: torch.Tensor) -> float:
     """Mean KL(old || new) of diagonal Gaussians over a batch (summed over action dimensions)."""
     kl = (torch.log(scale / scale_old) + (scale_old**2 + (loc_old - loc) ** 2) / (2.0 * scale**2) - 0.5).sum(-1)
@@ -220,14 +225,21 @@ class Trainer:
     def _restore_model(self, state: dict) -> None:
         self.actor_net.load_state_dict(state["actor"])
         self.critic_net.load_state_dict(state["critic"])
-        self.optimizer.load_state_dict(state["optimizer"])
+        if "optimizer" in state:  # a warm-start file may leave it out (Adam then starts afresh)
+            self.optimizer.load_state_dict(state["optimizer"])
         self.learning_rate = state["learning_rate"]
         for group in self.optimizer.param_groups:
             group["lr"] = self.learning_rate
 
     def warm_start(self, path: Path) -> None:
-        """Model, optimizer and learning rate from ``path``; iteration, history and curriculum start anew."""
+        """Model, optimizer and learning rate from ``path``; iteration, history and curriculum start anew.
+
+        ``path`` is a run's ``checkpoint.pt`` or a :func:`warm_start_state` file (no optimizer).
+        """
         state = self._read_checkpoint(path, "--init-from must name a checkpoint.pt of an earlier run")
+        if "critic" not in state:
+            raise ValueError(f"{path} holds no critic (a policy.pt?); warm-start from a checkpoint.pt or a "
+                             "warm_start.pt")
         if state["structure"] != self._structure_bounds() or state["config"]["variant"] != self.config.variant:
             raise ValueError(f"{path} was trained on variant {state['config']['variant']!r} with another "
                              f"observation layout; warm-start only from the same variant ({self.config.variant!r})")
@@ -237,6 +249,9 @@ class Trainer:
 
     def load(self, path: Path) -> None:
         state = self._read_checkpoint(path, "start without --resume or point --out-dir at a run")
+        if "optimizer" not in state or "curriculum" not in state:
+            raise ValueError(f"{path} is not a full training checkpoint (no optimizer or curriculum); "
+                             "--resume needs a run's checkpoint.pt, --init-from also takes this file")
         self._restore_model(state)
         self.sampler.load_state_dict(state["curriculum"])
         self.iteration = state["iteration"]

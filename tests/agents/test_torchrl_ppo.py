@@ -12,7 +12,14 @@ import torch
 from agents.evaluate import evaluate, write_results
 from agents.policies import CheckpointPolicy, FeedforwardPolicy
 from agents.torchrl.models import Actor, ActorLayout, FutureMotionEncoder, ModelConfig, RunningNorm
-from agents.torchrl.train import CHECKPOINT_NAME, POLICY_NAME, TrainConfig, Trainer, adapt_learning_rate
+from agents.torchrl.train import (
+    CHECKPOINT_NAME,
+    POLICY_NAME,
+    TrainConfig,
+    Trainer,
+    adapt_learning_rate,
+    warm_start_state,
+)
 
 SMALL = dict(num_envs=4, steps_per_env=8, minibatches=2, epochs=2, checkpoint_every=2,
              model=ModelConfig(actor_hidden=(32,), critic_hidden=(32,), encoder_channels=8, encoder_out=8))
@@ -82,6 +89,22 @@ def test_warm_start_takes_the_model_and_starts_a_new_run(trained, tmp_path):
         Trainer(dataclasses.replace(config, variant="wo_fc"))
     with pytest.raises(FileNotFoundError, match="--init-from"):
         Trainer(dataclasses.replace(config, init_from=str(tmp_path / "missing.pt")))
+    with pytest.raises(ValueError, match="no critic"):
+        Trainer(dataclasses.replace(config, init_from=str(out / POLICY_NAME)))
+    # The small warm-start file (models, no optimizer or history) starts the same run.
+    small = tmp_path / "warm_start.pt"
+    torch.save(warm_start_state(source), small)
+    assert small.stat().st_size < (out / CHECKPOINT_NAME).stat().st_size
+    from_small = Trainer(dataclasses.replace(config, init_from=str(small)))
+    for name, tensor in from_small.actor_net.state_dict().items():
+        if not name.startswith("norm."):
+            torch.testing.assert_close(tensor, source["actor"][name])
+    from_small.close()
+    resume_dir = tmp_path / "resume"
+    resume_dir.mkdir()
+    torch.save(warm_start_state(source), resume_dir / CHECKPOINT_NAME)
+    with pytest.raises(ValueError, match="not a full training checkpoint"):
+        Trainer(dataclasses.replace(config, out_dir=str(resume_dir)), resume=True)
 
 
 def test_policy_file_acts_like_the_checkpoint(trained):
