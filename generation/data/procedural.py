@@ -88,31 +88,20 @@ ARM_LENGTH = np.array([_chain_max(_REST[ELBOW[s]], _REST[WRIST[s]], ELBOW_HINGE[
 
 # --------------------------------------------------------------------------------------------
 # Small math helpers.
+_UNIT_AXES = np.eye(3)
+
+
 def _rot_x(a: np.ndarray) -> np.ndarray:
-    a = np.asarray(a, dtype=float)
-    c, s = np.cos(a), np.sin(a)
-    out = np.zeros(a.shape + (3, 3))
-    out[..., 0, 0] = 1
-    out[..., 1, 1], out[..., 1, 2], out[..., 2, 1], out[..., 2, 2] = c, -s, s, c
-    return out
+    return _axis_rotation(_UNIT_AXES[0], a)
 
 
 def _rot_y(a: np.ndarray) -> np.ndarray:
-    a = np.asarray(a, dtype=float)
-    c, s = np.cos(a), np.sin(a)
-    out = np.zeros(a.shape + (3, 3))
-    out[..., 1, 1] = 1
-    out[..., 0, 0], out[..., 0, 2], out[..., 2, 0], out[..., 2, 2] = c, s, -s, c
-    return out
+    return _axis_rotation(_UNIT_AXES[1], a)
 
 
 def _rot_z(a: np.ndarray) -> np.ndarray:
-    a = np.asarray(a, dtype=float)
-    c, s = np.cos(a), np.sin(a)
-    out = np.zeros(a.shape + (3, 3))
-    out[..., 2, 2] = 1
-    out[..., 0, 0], out[..., 0, 1], out[..., 1, 0], out[..., 1, 1] = c, -s, s, c
-    return out
+    return _axis_rotation(_UNIT_AXES[2], a)
+
 
 
 def _axis_rotation(axis: np.ndarray, angle: np.ndarray) -> np.ndarray:
