@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import functools
 import logging
 import sys
 from collections.abc import Sequence
@@ -21,6 +22,21 @@ from agents.shipped import default_policy_spec
 from zerowbc_envs import cli as env_cli
 
 logger = logging.getLogger(__name__)
+
+
+def _user_errors(command):
+    """Checkpoint files a user names that are missing, corrupt or unsafe: one error line, exit 2."""
+
+    @functools.wraps(command)
+    def run(args: argparse.Namespace) -> int:
+        from agents.torchrl.checkpoint_io import CheckpointError
+
+        try:
+            return command(args)
+        except (CheckpointError, FileNotFoundError) as error:
+            raise env_cli.CLIError(str(error)) from error
+
+    return run
 
 
 def _load_policy(spec: str):
@@ -105,7 +121,7 @@ def build_parser() -> argparse.ArgumentParser:
     train.add_argument("--resume", action="store_true", help="continue the run in --out-dir exactly")
     train.add_argument("--init-from", dest="init_from",
                        help="start a new run from another run's checkpoint.pt (model, optimizer, normalizers)")
-    train.set_defaults(run=cmd_train)
+    train.set_defaults(run=_user_errors(cmd_train))
 
     evaluate = commands.add_parser("evaluate", help="run a policy deterministically over a motion set")
     evaluate.add_argument("--policy", default="feedforward", help="'feedforward' or a checkpoint path")
@@ -117,12 +133,12 @@ def build_parser() -> argparse.ArgumentParser:
     evaluate.add_argument("--episodes", type=int, default=1, help="episodes per clip (needs --reset-noise-scale)")
     evaluate.add_argument("--reset-noise-scale", dest="reset_noise_scale", type=float, default=0.0,
                           help="perturb each start state by the training reset noise times this (default 0)")
-    evaluate.set_defaults(run=cmd_evaluate)
+    evaluate.set_defaults(run=_user_errors(cmd_evaluate))
 
     export = commands.add_parser("export", help="write policy.onnx and its layout manifest policy.json")
     export.add_argument("--policy", required=True, help="checkpoint path")
     export.add_argument("--out", default="outputs/export")
-    export.set_defaults(run=cmd_export)
+    export.set_defaults(run=_user_errors(cmd_export))
     return parser
 
 

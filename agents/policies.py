@@ -8,6 +8,7 @@ from typing import Protocol
 import numpy as np
 import torch
 
+from agents.torchrl.checkpoint_io import load_checkpoint
 from agents.torchrl.models import Actor, ActorLayout, DeterministicActor, ModelConfig
 from agents.torchrl.train import CHECKPOINT_FORMAT
 
@@ -35,9 +36,7 @@ class CheckpointPolicy:
         if not path.is_file():
             raise FileNotFoundError(f"no policy checkpoint at {path}; train one with `zerowbc train` "
                                     f"or pass --policy feedforward")
-        state = torch.load(path, weights_only=False, map_location="cpu")
-        if state.get("format") != CHECKPOINT_FORMAT:
-            raise ValueError(f"{path} is not a ZeroWBC tracker checkpoint (format {state.get('format')!r})")
+        state = load_checkpoint(path, CHECKPOINT_FORMAT)
         self.structure = {group: {name: slice(*bounds) for name, bounds in slices.items()}
                           for group, slices in state["structure"].items()}
         config = state["config"]

@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-from agents.torchrl.train import CHECKPOINT_NAME, TrainConfig
+from agents.torchrl.train import CHECKPOINT_FORMAT, CHECKPOINT_NAME, TrainConfig
 from zerowbc_envs.utils.atomic import atomic_path, atomic_write_text
 
 COLUMNS = ("reward", "episode_length", "success_rate", "mpjpe", "mpipe", "action_std", "learning_rate",
@@ -29,12 +29,12 @@ PLOTTED = ("reward", "episode_length", "mpjpe", "mpipe")
 
 def read_run(run: Path) -> tuple[list[dict], int, list[dict]]:
     """(history, env steps per iteration, settings changed on resume) of a run folder."""
-    import torch
+    from agents.torchrl.checkpoint_io import load_checkpoint
 
     history_file, checkpoint = run / "history.json", run / CHECKPOINT_NAME
     if not checkpoint.is_file():
         raise FileNotFoundError(f"{run} holds no {CHECKPOINT_NAME}; pass the folder of a `zerowbc train` run")
-    state = torch.load(checkpoint, weights_only=False, map_location="cpu")
+    state = load_checkpoint(checkpoint, CHECKPOINT_FORMAT)
     config = {**TrainConfig().__dict__, **state["config"]}
     history = json.loads(history_file.read_text()) if history_file.is_file() else state["history"]
     return history, int(config["num_envs"]) * int(config["steps_per_env"]), state.get("config_changes", [])

@@ -27,6 +27,7 @@ from torchrl.modules import IndependentNormal, ProbabilisticActor, ValueOperator
 from torchrl.objectives import ClipPPOLoss
 from torchrl.objectives.value import GAE
 
+from agents.torchrl.checkpoint_io import load_checkpoint, save_checkpoint
 from agents.torchrl.models import Actor, ActorLayout, Critic, ModelConfig
 from zerowbc_envs.curriculum.sampler import CurriculumConfig, CurriculumSampler
 from zerowbc_envs.tasks.tracking.config import (
@@ -37,7 +38,7 @@ from zerowbc_envs.tasks.tracking.config import (
     ablation,
 )
 from zerowbc_envs.tasks.tracking.vector_env import G1InteractiveTrackingVectorEnv
-from zerowbc_envs.utils.atomic import atomic_path, atomic_write_text
+from zerowbc_envs.utils.atomic import atomic_write_text
 
 logger = logging.getLogger(__name__)
 CHECKPOINT_NAME = "checkpoint.pt"
@@ -113,11 +114,6 @@ def build_modules(structure: dict, action_dim: int, critic_dim: int, config: Mod
     )
     critic = ValueOperator(critic_net, in_keys=["critic"])
     return actor, critic, actor_net, critic_net
-
-
-def atomic_torch_save(obj, path: Path) -> None:
-    with atomic_path(path) as tmp:
-        torch.save(obj, tmp)
 
 
 # Settings of one sitting that do not change what is trained; a resume may change them silently.
@@ -210,17 +206,14 @@ class Trainer:
     def save(self) -> Path:
         path = self.out_dir / CHECKPOINT_NAME
         state = self.state_dict()
-        atomic_torch_save(state, path)
-        atomic_torch_save(policy_state(state), self.out_dir / POLICY_NAME)
+        save_checkpoint(state, path)
+        save_checkpoint(policy_state(state), self.out_dir / POLICY_NAME)
         return path
 
     def _read_checkpoint(self, path: Path, hint: str) -> dict:
         if not path.is_file():
             raise FileNotFoundError(f"no checkpoint at {path}; {hint}")
-        state = torch.load(path, weights_only=False)
-        if state.get("format") != CHECKPOINT_FORMAT:
-            raise ValueError(f"{path} is not a ZeroWBC tracker checkpoint")
-        return state
+        return load_checkpoint(path, CHECKPOINT_FORMAT)
 
     def _restore_model(self, state: dict) -> None:
         self.actor_net.load_state_dict(state["actor"])

@@ -11,6 +11,7 @@ import torch
 
 from agents.evaluate import evaluate, write_results
 from agents.policies import CheckpointPolicy, FeedforwardPolicy
+from agents.torchrl.checkpoint_io import load_checkpoint
 from agents.torchrl.models import Actor, ActorLayout, FutureMotionEncoder, ModelConfig, RunningNorm
 from agents.torchrl.train import (
     CHECKPOINT_NAME,
@@ -49,7 +50,7 @@ def test_resume_restores_everything_exactly(trained, tmp_path):
     state = first.state_dict()
     assert first.iteration == 2
     for name, tensor in first.actor_net.state_dict().items():
-        torch.testing.assert_close(tensor, torch.load(out / CHECKPOINT_NAME, weights_only=False)["actor"][name])
+        torch.testing.assert_close(tensor, load_checkpoint(out / CHECKPOINT_NAME)["actor"][name])
     assert first.actor_net.norm.count.item() > 1  # the observation normalizer came back
     first.train(iterations=1, progress=False)
     assert first.iteration == 3 and [h["iteration"] for h in first.history] == [1, 2, 3]
@@ -69,7 +70,7 @@ def test_resume_restores_everything_exactly(trained, tmp_path):
 
 def test_warm_start_takes_the_model_and_starts_a_new_run(trained, tmp_path):
     out, _ = trained
-    source = torch.load(out / CHECKPOINT_NAME, weights_only=False)
+    source = load_checkpoint(out / CHECKPOINT_NAME)
     one_clip = tmp_path / "motions"
     from zerowbc_envs.motion.builtin import builtin_clips
 
@@ -124,7 +125,7 @@ def test_resume_with_changed_settings_records_them(trained, tmp_path):
     shutil.copytree(out, run)
     changed = Trainer(TrainConfig(**SMALL, iterations=9, out_dir=str(run), reset_noise_scale=0.5),
                       resume=True)
-    at = torch.load(run / CHECKPOINT_NAME, weights_only=False)["iteration"]
+    at = load_checkpoint(run / CHECKPOINT_NAME)["iteration"]
     assert changed.config_changes == [{"iteration": at, "changes": {"reset_noise_scale": [1.0, 0.5]}}]
     assert changed.native.core.config.reset_noise.scale == 0.5
     assert changed.state_dict()["config_changes"] == changed.config_changes

@@ -266,7 +266,10 @@ def test_state_round_trip_pickle_and_torch():
     torch.save({"curriculum": s.state_dict()}, buffer)
     buffer.seek(0)
     again = CurriculumSampler(8, [1, 1, 2, 2, 3, 3, 5, 5], config=s.config, names=s.names)
-    again.load_state_dict(torch.load(buffer, weights_only=False)["curriculum"])
+    from agents.torchrl.checkpoint_io import NUMPY_SAFE_GLOBALS
+
+    with torch.serialization.safe_globals(list(NUMPY_SAFE_GLOBALS)):  # what a checkpoint load allows
+        again.load_state_dict(torch.load(buffer, weights_only=True)["curriculum"])
     np.testing.assert_array_equal(again.probabilities(), s.probabilities())
 
 

@@ -413,7 +413,7 @@ class CurriculumSampler:
     # ------------------------------------------------------------------ state
     def state_dict(self) -> dict[str, Any]:
         """Everything needed to resume: plain Python and numpy, picklable (``torch.save`` works;
-        ``torch.load`` needs ``weights_only=False`` for the numpy arrays)."""
+        a weights-only ``torch.load`` needs numpy's array globals allowlisted)."""
         return {
             "format": STATE_FORMAT,
             "version": STATE_VERSION,
