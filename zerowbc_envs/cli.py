@@ -44,7 +44,8 @@ import numpy as np
 from zerowbc_envs import TRACKING_ENV_ID
 from zerowbc_envs.motion.clip import MotionClip, MotionFormatError
 from zerowbc_envs.motion.difficulty import has_label, rating_for
-from zerowbc_envs.motion.formats import load_motion
+from zerowbc_envs.motion.formats import CSV_QUAT_ORDERS, load_motion
+from zerowbc_envs.motion.joint_order import JOINT_ORDERS
 from zerowbc_envs.motion.library import MotionLibrary
 from zerowbc_envs.tasks.tracking.config import ResetNoiseConfig, TrackingEnvConfig, ablation
 from zerowbc_envs.utils.atomic import atomic_path
@@ -94,16 +95,18 @@ def positive_float(text: str) -> float:
     return value
 
 
-def load_library(source: str | os.PathLike | None) -> MotionLibrary:
+def load_library(source: str | os.PathLike | None, joint_order: str | None = None,
+                 csv_quat_order: str = "xyzw") -> MotionLibrary:
     """The built-in clips (``None``), every motion file of a folder, or one motion file."""
     if source is None:
         return MotionLibrary.builtin()
     path = Path(source)
+    read = {"joint_order": joint_order, "csv_quat_order": csv_quat_order}
     try:
         if path.is_dir():
-            return MotionLibrary.from_folder(path)
+            return MotionLibrary.from_folder(path, **read)
         if path.is_file():
-            return MotionLibrary([load_motion(path)])
+            return MotionLibrary([load_motion(path, **read)])
     except (MotionFormatError, ValueError, OSError) as error:
         raise CLIError(f"cannot read motions from {path}: {error}") from error
     raise CLIError(f"motion file or folder not found: {path}")
@@ -373,7 +376,7 @@ def summary_table(rows: Sequence[dict[str, Any]]) -> str:
 
 
 def cmd_demo(args: argparse.Namespace) -> int:
-    library = load_library(args.motions)
+    library = load_library(args.motions, args.joint_order, args.csv_quat)
     clips = select_clips(library, args.clip, args.all)
     policy = load_policy(args.policy)
     out = writable_folder(args.out)
@@ -417,7 +420,7 @@ def cmd_motions(args: argparse.Namespace) -> int:
         folder = writable_folder(args.export)
         paths = save_builtin_library(folder)
         logger.info("wrote %d clips to %s", len(paths), folder)
-    library = load_library(args.folder)
+    library = load_library(args.folder, args.joint_order, args.csv_quat)
     head = ["clip", "frames", "seconds", "difficulty", "text"]
     rows = [motion_row(clip) for clip in library]
     widths = [max(len(r[i]) for r in [head, *rows]) for i in range(len(head) - 1)]
@@ -432,7 +435,7 @@ def cmd_render_camera(args: argparse.Namespace) -> int:
     out = Path(args.out)
     if out.suffix.lower() != ".png":
         raise CLIError(f"--out must name a .png file, got {out}")
-    library = load_library(args.motions)
+    library = load_library(args.motions, args.joint_order, args.csv_quat)
     (clip,) = select_clips(library, args.clip, every=False)
     writable_folder(out.parent)
     env = make_env(library, args.size, 1.0)
@@ -447,6 +450,14 @@ def cmd_render_camera(args: argparse.Namespace) -> int:
 
 
 # ---------------------------------------------------------------------------- entry point
+def _add_read_flags(parser: argparse.ArgumentParser) -> None:
+    """How to read motion files that do not say it themselves."""
+    parser.add_argument("--joint-order", dest="joint_order", choices=sorted(JOINT_ORDERS),
+                        help="joint order of .npz files with neither joint names nor body positions")
+    parser.add_argument("--csv-quat", dest="csv_quat", choices=CSV_QUAT_ORDERS, default="xyzw",
+                        help="root quaternion order of Unitree CSV files (default: xyzw)")
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="zerowbc", description="ZeroWBC: G1 interactive motion tracking in MuJoCo. "
                                      "Without a command, runs `zerowbc demo`.")
@@ -466,11 +477,13 @@ def build_parser() -> argparse.ArgumentParser:
     demo.add_argument("--size", type=parse_size, default=DEFAULT_SIZE, metavar="HxW",
                       help="video frame size (default: 480x640)")
     demo.add_argument("--no-inset", action="store_true", help="leave out the chest-camera picture-in-picture")
+    _add_read_flags(demo)
     demo.set_defaults(run=cmd_demo)
 
     motions = commands.add_parser("motions", help="list motion clips (built-in, or those of FOLDER)")
     motions.add_argument("folder", nargs="?", metavar="FOLDER")
     motions.add_argument("--export", metavar="DIR", help="write the built-in clips as .npz files into DIR")
+    _add_read_flags(motions)
     motions.set_defaults(run=cmd_motions)
 
     camera = commands.add_parser("render-camera", help="save the chest-camera image at a clip's first frame")
@@ -479,6 +492,7 @@ def build_parser() -> argparse.ArgumentParser:
     camera.add_argument("--out", default="outputs/chest_camera.png", help="PNG path (default: %(default)s)")
     camera.add_argument("--size", type=parse_size, default=DEFAULT_SIZE, metavar="HxW",
                         help="image size (default: 480x640)")
+    _add_read_flags(camera)
     camera.set_defaults(run=cmd_render_camera)
     return parser
 

@@ -46,8 +46,11 @@ class MotionLibrary:
 
     @classmethod
     def from_folder(cls, path: str | os.PathLike, fps: float = DEFAULT_FPS, *,
-                    skip_invalid: bool = False) -> MotionLibrary:
+                    skip_invalid: bool = False, joint_order: str | None = None,
+                    csv_quat_order: str = "xyzw") -> MotionLibrary:
         """Every motion file (``.npz``, ``.csv``, ``.pkl``) directly in ``path``, by file name.
+
+        ``joint_order`` and ``csv_quat_order`` are passed to :func:`load_motion`.
 
         A file that does not read raises :class:`MotionFormatError` naming it, unless
         ``skip_invalid``, in which case it is logged as a warning and left out.
@@ -59,7 +62,7 @@ class MotionLibrary:
         clips = []
         for file in files:
             try:
-                clips.append(load_motion(file))
+                clips.append(load_motion(file, joint_order=joint_order, csv_quat_order=csv_quat_order))
             except MotionFormatError as error:
                 if not skip_invalid:
                     raise
