@@ -5,8 +5,9 @@ tables in :mod:`zerowbc_envs.robots.g1_data`: explicit link inertias, hinge
 joints with rotor armature and effort limits, capsule/sphere/box collision
 geoms, position actuators with the gains of DESIGN.md, sites for the tracked and
 interaction bodies, the sensors the tracking task reads, a chest camera and a
-floor. ``mjcf_path`` swaps in an external (official) G1 MJCF instead; its joint
-names are checked and the same instrumentation is added to it.
+floor. ``mjcf_path`` swaps in an external (official) G1 MJCF instead (see
+:func:`load_external_g1`); its joint names are checked and the same
+instrumentation is added to it, under the same names.
 
 MjSpec is used rather than ``dm_control.mjcf``: it is MuJoCo's own editing API,
 compiles without an XML round trip, and can open and modify an external MJCF
@@ -15,6 +16,7 @@ compiles without an XML round trip, and can open and modify an external MJCF
 
 from __future__ import annotations
 
+import logging
 import math
 import os
 from dataclasses import dataclass
@@ -22,8 +24,10 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-from zerowbc_envs.robots import g1_data
+from zerowbc_envs.robots import g1_data, mjcf_import
 from zerowbc_envs.robots.g1_data import JOINT_NAMES, JOINTS, LEGACY_JOINT_NAMES, LINKS
+
+logger = logging.getLogger(__name__)
 
 ROOT_BODY = "pelvis"
 # The field's 14 tracked bodies (MPJPE and the critic), in this order.
@@ -45,6 +49,11 @@ CONTACT_ALLOWED_BODIES: tuple[str, ...] = (
 )
 FOOT_BODIES: tuple[str, ...] = ("left_ankle_roll_link", "right_ankle_roll_link")
 CHEST_CAMERA = "chest_camera"
+TRACKING_CAMERA = "tracking"  # the follow camera of rgb_array rendering
+FLOOR_GEOM = "floor"
+_SKY_TEXTURE, _GRID_TEXTURE, _FLOOR_MATERIAL, _SUN_LIGHT = "sky", "grid", "floor_material", "sun"
+# An external file's elements that carry a name the instrumentation needs get this prefix.
+FILE_NAME_PREFIX = "mjcf_"
 
 # Actuator gains from rotor armature: natural frequency 10 Hz, damping ratio 2.
 NATURAL_FREQ_HZ = 10.0
@@ -159,19 +168,29 @@ def _add_geoms(spec: mujoco.MjSpec) -> None:
         spec.add_exclude(bodyname1=a, bodyname2=b)
 
 
-def build_g1_spec(mjcf_path: str | os.PathLike | None = None) -> mujoco.MjSpec:
-    """The G1 with actuators, sites, sensors, camera and floor, ready to compile.
+def build_g1_spec(mjcf_path: str | os.PathLike | None = None, *, keep_file_values: bool = False) -> mujoco.MjSpec:
+    """The G1 with actuators, sites, sensors, cameras and floor, ready to compile.
 
     With ``mjcf_path`` the robot comes from that file instead (an official G1
-    MJCF); its 29 joint names must be Unitree's current ones (old names such as
-    ``left_elbow_pitch_joint`` are rejected with the name to use).
+    MJCF, see :func:`load_external_g1`); its 29 joint names must be Unitree's
+    current ones (old names such as ``left_elbow_pitch_joint`` are rejected with
+    the name to use). ``keep_file_values`` keeps the file's joint armature and
+    effort limits even where it leaves them unset.
     """
-    spec = build_bare_g1_spec() if mjcf_path is None else load_external_g1(mjcf_path)
-    _configure_options(spec)
-    _add_actuators(spec)
-    _add_sites_and_sensors(spec)
-    _add_camera(spec)
-    _add_floor_and_light(spec)
+    if mjcf_path is None:
+        spec = build_bare_g1_spec()
+    else:
+        spec = load_external_g1(mjcf_path, keep_file_values=keep_file_values)
+    reset = _configure_options(spec)
+    if mjcf_path is not None and reset:
+        logger.info("%s: <option> %s set to ZeroWBC's simulation settings", os.fspath(mjcf_path), ", ".join(reset))
+    # Our elements take MuJoCo's built-in defaults, not the file's <default> classes
+    # (a file's main-class gear, ctrlrange or contype would otherwise leak into them).
+    pristine = mujoco.MjSpec()
+    _add_actuators(spec, pristine.default)
+    _add_sites_and_sensors(spec, pristine.default)
+    _add_camera(spec, pristine.default)
+    _add_floor_and_light(spec, pristine.default)
     return spec
 
 
@@ -185,8 +204,28 @@ def build_bare_g1_spec() -> mujoco.MjSpec:
     return spec
 
 
-def load_external_g1(mjcf_path: str | os.PathLike) -> mujoco.MjSpec:
-    """Open an external G1 MJCF, check its joints, and strip what this module adds itself."""
+def load_external_g1(mjcf_path: str | os.PathLike, *, keep_file_values: bool = False) -> mujoco.MjSpec:
+    """Open an external G1 MJCF, check its joints, and make room for the instrumentation.
+
+    Official files (Unitree's ``g1_29dof.xml``, MuJoCo Menagerie's ``g1.xml``)
+    bring meshes, default classes, their own cameras, lights, sites, sensors,
+    actuators, keyframes and sometimes a floor. Relative ``meshdir`` paths are
+    resolved against the file's folder, whatever the working directory. Then:
+
+    * actuators, sensors and keyframes are deleted (ours replace them);
+    * ground planes in the world body (at z = 0, facing up) are deleted: our
+      ``floor`` replaces them, so the floor friction the domain randomization
+      starts from is the same as for the built-in model;
+    * the file's own elements named like ours (camera ``tracking``, texture
+      ``grid``, ...) are renamed with :data:`FILE_NAME_PREFIX`, references to
+      them updated, and one log line lists them. Renaming the file's elements,
+      not ours, keeps ``render_camera("chest_camera")``, the sensor names read
+      by :class:`G1Indices` and the ``floor`` of the randomization the same for
+      every model;
+    * joint armature left at 0 and effort limits left unset (the loading
+      framework usually sets them) get the values of :data:`g1_data.JOINTS`,
+      which the actuator gains assume, unless ``keep_file_values``.
+    """
     path = os.fspath(mjcf_path)
     if not os.path.isfile(path):
         raise FileNotFoundError(f"G1 MJCF not found: {path!r}; pass the path of an existing .xml file")
@@ -203,27 +242,51 @@ def load_external_g1(mjcf_path: str | os.PathLike) -> mujoco.MjSpec:
         raise ValueError(f"{path}: missing G1 joints {missing}; expected Unitree's 29-DoF joint names")
     if spec.body(ROOT_BODY) is None:
         raise ValueError(f"{path}: no root body named {ROOT_BODY!r}")
-    for actuator in list(spec.actuators):
-        spec.delete(actuator)
-    for sensor in list(spec.sensors):
-        spec.delete(sensor)
-    for key in list(spec.keys):
-        spec.delete(key)
+    for element in (*spec.actuators, *spec.sensors, *spec.keys):
+        spec.delete(element)
+    floors = mjcf_import.delete_ground_planes(spec, FLOOR_GEOM)
+    if floors:
+        logger.info("%s: replaced the file's ground plane %s by ZeroWBC's %r", path, ", ".join(floors), FLOOR_GEOM)
+    renamed = mjcf_import.rename_colliding_elements(spec, _instrumentation_names(), FILE_NAME_PREFIX, path)
+    if renamed:
+        logger.info("%s: renamed the file's %s (names ZeroWBC's instrumentation adds)", path, ", ".join(renamed))
+    if not keep_file_values:
+        mjcf_import.apply_published_joint_values(spec, path)
     return spec
 
 
-def _configure_options(spec: mujoco.MjSpec) -> None:
-    spec.option.timestep = 0.005
-    spec.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
-    spec.option.iterations = 10
-    spec.option.ls_iterations = 20
+def _instrumentation_names() -> dict[mujoco.mjtObj, tuple[str, ...]]:
+    """The names the instrumentation adds, by kind (actuators and sensors: the file's are deleted)."""
+    obj = mujoco.mjtObj
+    return {
+        obj.mjOBJ_CAMERA: (CHEST_CAMERA, TRACKING_CAMERA),
+        obj.mjOBJ_SITE: tuple(body_site_name(body) for body in TRACKED_BODIES),
+        obj.mjOBJ_GEOM: (FLOOR_GEOM,),
+        obj.mjOBJ_TEXTURE: (_SKY_TEXTURE, _GRID_TEXTURE),
+        obj.mjOBJ_MATERIAL: (_FLOOR_MATERIAL,),
+        obj.mjOBJ_LIGHT: (_SUN_LIGHT,),
+    }
+
+
+def _configure_options(spec: mujoco.MjSpec) -> list[str]:
+    """Set ZeroWBC's simulation options (MuJoCo's defaults otherwise); return the fields that changed."""
+    reference = mujoco.MjSpec()  # kept alive while its option is read
+    project = reference.option
+    project.timestep = 0.005
+    project.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
+    project.iterations = 10
+    project.ls_iterations = 20
+    fields = [f for f in dir(project) if not f.startswith("_")]
+    changed = [f for f in fields if not np.array_equal(getattr(spec.option, f), getattr(project, f))]
+    spec.option = project  # copied
     spec.compiler.autolimits = True
+    return changed
 
 
-def _add_actuators(spec: mujoco.MjSpec) -> None:
+def _add_actuators(spec: mujoco.MjSpec, default: mujoco.MjsDefault) -> None:
     gains = actuator_gains()
     for i, name in enumerate(JOINT_NAMES):
-        actuator = spec.add_actuator(name=name, target=name, trntype=mujoco.mjtTrn.mjTRN_JOINT)
+        actuator = spec.add_actuator(default=default, name=name, target=name, trntype=mujoco.mjtTrn.mjTRN_JOINT)
         actuator.set_to_position(kp=float(gains.kp[i]), kv=float(gains.kd[i]))
         actuator.forcelimited = mujoco.mjtLimited.mjLIMITED_TRUE
         actuator.forcerange = (-float(gains.effort[i]), float(gains.effort[i]))
@@ -233,11 +296,11 @@ def body_site_name(body: str) -> str:
     return f"{body}_site"
 
 
-def _add_sites_and_sensors(spec: mujoco.MjSpec) -> None:
+def _add_sites_and_sensors(spec: mujoco.MjSpec, default: mujoco.MjsDefault) -> None:
     """One site per tracked body (at the body origin) with pose and velocity sensors,
     and one net-contact-force sensor per robot body."""
     for body in TRACKED_BODIES:
-        spec.body(body).add_site(name=body_site_name(body), size=(0.01, 0, 0), group=5)
+        spec.body(body).add_site(default=default, name=body_site_name(body), size=(0.01, 0, 0), group=5)
     site = mujoco.mjtObj.mjOBJ_SITE
     # Grouped by kind so that each quantity is one contiguous block of sensordata.
     for kind, sensor_type in (
@@ -268,50 +331,87 @@ def robot_body_names(spec: mujoco.MjSpec) -> list[str]:
     return names
 
 
-def _add_camera(spec: mujoco.MjSpec) -> None:
+def _add_camera(spec: mujoco.MjSpec, default: mujoco.MjsDefault) -> None:
     pitch = math.radians(_CAMERA_PITCH_DEG)
     # MuJoCo cameras look along -z with +y up: x = -y_torso, y tilted forward by the pitch.
-    camera = spec.body("torso_link").add_camera(name=CHEST_CAMERA, pos=_CAMERA_POS, fovy=70.0)
+    camera = spec.body("torso_link").add_camera(default=default, name=CHEST_CAMERA, pos=_CAMERA_POS, fovy=70.0)
     camera.alt.type = mujoco.mjtOrientation.mjORIENTATION_XYAXES
     camera.alt.xyaxes = (0.0, -1.0, 0.0, math.sin(pitch), 0.0, math.cos(pitch))
 
 
-def _add_floor_and_light(spec: mujoco.MjSpec) -> None:
-    spec.add_texture(name="sky", type=mujoco.mjtTexture.mjTEXTURE_SKYBOX, builtin=mujoco.mjtBuiltin.mjBUILTIN_GRADIENT,
-                     width=256, height=1536, rgb1=(0.45, 0.6, 0.78), rgb2=(0.05, 0.07, 0.1))
-    texture = spec.add_texture(name="grid", type=mujoco.mjtTexture.mjTEXTURE_2D,
+def _add_floor_and_light(spec: mujoco.MjSpec, default: mujoco.MjsDefault) -> None:
+    # A file's own skybox is kept instead of ours (only one is drawn).
+    if not any(t.type == mujoco.mjtTexture.mjTEXTURE_SKYBOX for t in spec.textures):
+        spec.add_texture(default=default, name=_SKY_TEXTURE, type=mujoco.mjtTexture.mjTEXTURE_SKYBOX,
+                         builtin=mujoco.mjtBuiltin.mjBUILTIN_GRADIENT, width=256, height=1536,
+                         rgb1=(0.45, 0.6, 0.78), rgb2=(0.05, 0.07, 0.1))
+    texture = spec.add_texture(default=default, name=_GRID_TEXTURE, type=mujoco.mjtTexture.mjTEXTURE_2D,
                                builtin=mujoco.mjtBuiltin.mjBUILTIN_CHECKER, width=256, height=256,
                                rgb1=(0.25, 0.3, 0.35), rgb2=(0.18, 0.22, 0.26))
-    material = spec.add_material(name="floor_material", texrepeat=(8, 8), reflectance=0.1)
+    material = spec.add_material(default=default, name=_FLOOR_MATERIAL, texrepeat=(8, 8), reflectance=0.1)
     material.textures[mujoco.mjtTextureRole.mjTEXROLE_RGB] = texture.name
-    spec.worldbody.add_geom(name="floor", type=mujoco.mjtGeom.mjGEOM_PLANE, size=(0, 0, 0.05),
-                            material="floor_material", contype=1, conaffinity=1, condim=3,
+    spec.worldbody.add_geom(default=default, name=FLOOR_GEOM, type=mujoco.mjtGeom.mjGEOM_PLANE, size=(0, 0, 0.05),
+                            material=_FLOOR_MATERIAL, contype=1, conaffinity=1, condim=3,
                             friction=(1.0, 0.005, 0.0001))
-    spec.worldbody.add_light(name="sun", pos=(0, 0, 4), dir=(0.2, 0.2, -1), type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL,
-                             diffuse=(0.7, 0.7, 0.7), castshadow=0)
+    spec.worldbody.add_light(default=default, name=_SUN_LIGHT, pos=(0, 0, 4), dir=(0.2, 0.2, -1),
+                             type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL, diffuse=(0.7, 0.7, 0.7), castshadow=0)
     spec.visual.global_.offwidth = 1280
     spec.visual.global_.offheight = 960
-    tracking = spec.body(ROOT_BODY).add_camera(name="tracking", pos=(0.0, -2.8, 0.4), fovy=50.0)
+    tracking = spec.body(ROOT_BODY).add_camera(default=default, name=TRACKING_CAMERA, pos=(0.0, -2.8, 0.4), fovy=50.0)
     tracking.mode = mujoco.mjtCamLight.mjCAMLIGHT_TRACKCOM
     tracking.alt.type = mujoco.mjtOrientation.mjORIENTATION_XYAXES
     tracking.alt.xyaxes = (1.0, 0.0, 0.0, 0.0, 0.15, 1.0)
 
 
-def build_g1_model(mjcf_path: str | os.PathLike | None = None) -> mujoco.MjModel:
-    return build_g1_spec(mjcf_path).compile()
+def build_g1_model(mjcf_path: str | os.PathLike | None = None, *, keep_file_values: bool = False) -> mujoco.MjModel:
+    return build_g1_spec(mjcf_path, keep_file_values=keep_file_values).compile()
 
 
 def standing_root_height(model: mujoco.MjModel, joint_pos: np.ndarray) -> float:
-    """Pelvis height that puts the lowest foot contact point of ``joint_pos`` on the floor."""
+    """Pelvis height that puts the lowest point of ``joint_pos``'s feet on the floor.
+
+    The feet are the geoms of the foot bodies that collide with the floor: the
+    built-in model's spheres, or an official file's spheres or meshes.
+    """
     data = mujoco.MjData(model)
     indices = G1Indices.from_model(model)
     data.qpos[indices.root_qpos] = (0, 0, 1.0, 1, 0, 0, 0)
     data.qpos[indices.joint_qpos] = joint_pos
     mujoco.mj_kinematics(model, data)
-    foot_geoms = [g for g in range(model.ngeom)
-                  if model.geom_bodyid[g] in indices.foot_body_ids and model.geom_contype[g]]
-    lowest = min(data.geom_xpos[g, 2] - model.geom_size[g, 0] for g in foot_geoms)
+    floor = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, FLOOR_GEOM)
+    contype, conaffinity = (model.geom_contype[floor], model.geom_conaffinity[floor]) if floor >= 0 else (1, 1)
+    foot_geoms = [g for g in range(model.ngeom) if model.geom_bodyid[g] in indices.foot_body_ids
+                  and (model.geom_contype[g] & conaffinity or model.geom_conaffinity[g] & contype)]
+    if not foot_geoms:
+        raise ValueError(f"no geom of the foot bodies {FOOT_BODIES} collides with the floor")
+    lowest = min(_lowest_point_z(model, data, g) for g in foot_geoms)
     return 1.0 - lowest
+
+
+def _lowest_point_z(model: mujoco.MjModel, data: mujoco.MjData, geom: int) -> float:
+    """World height of the lowest point of ``geom``: its centre plus the minimum of up . v over the shape."""
+    up = data.geom_xmat[geom].reshape(3, 3)[2]  # the world z axis in the geom frame
+    size = model.geom_size[geom]
+    kind = model.geom_type[geom]
+    shape = mujoco.mjtGeom
+    if kind == shape.mjGEOM_MESH:  # vertices are stored in the geom frame
+        mesh = model.geom_dataid[geom]
+        start = model.mesh_vertadr[mesh]
+        offset = float(np.min(model.mesh_vert[start:start + model.mesh_vertnum[mesh]] @ up))
+    elif kind == shape.mjGEOM_SPHERE:
+        offset = -size[0]
+    elif kind == shape.mjGEOM_CAPSULE:
+        offset = -abs(up[2]) * size[1] - size[0]
+    elif kind == shape.mjGEOM_CYLINDER:
+        offset = -abs(up[2]) * size[1] - size[0] * math.hypot(up[0], up[1])
+    elif kind == shape.mjGEOM_ELLIPSOID:
+        offset = -float(np.linalg.norm(up * size))
+    elif kind == shape.mjGEOM_BOX:
+        offset = -float(np.abs(up) @ size)
+    else:  # height fields and SDFs: their bounding box in the geom frame
+        centre, half = model.geom_aabb[geom, :3], model.geom_aabb[geom, 3:]
+        offset = float(centre @ up - np.abs(up) @ half)
+    return float(data.geom_xpos[geom, 2]) + offset
 
 
 @dataclass(frozen=True)
