@@ -436,6 +436,97 @@ def test_cli_reads_a_humanml3d_folder(tmp_path):
     assert report["quality"]["by_input"]["joints"]["clips"] == 1
 
 
+def _joint_csv(path, positions, names, fps, **sidecar):
+    """A joint-position CSV (time column, ``<joint>_x,_y,_z``) with a sidecar JSON when ``sidecar``."""
+    header = ",".join(["time", *(f"{n}_{a}" for n in names for a in "xyz")])
+    table = np.concatenate((np.arange(len(positions))[:, None] / fps, positions.reshape(len(positions), -1)), axis=1)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    np.savetxt(path, table, delimiter=",", header=header, comments="", fmt="%.12g")
+    if sidecar:
+        path.with_suffix(".json").write_text(json.dumps(sidecar))
+
+
+def test_cli_retargets_joint_position_files(tmp_path):
+    from generation.smpl import joint_positions as jp
+    from generation.smpl.name_maps import load_name_map
+
+    source, output = tmp_path / "in", tmp_path / "out"
+    positions, _ = forward_kinematics(walk(duration=1.0).to_z_up())  # (31, 22, 3) Z-up metres at 30 fps
+    xsens = [next(iter(load_name_map("xsens_mvn")[name])) for name in skeleton.JOINT_NAMES]
+    _joint_csv(source / "walk.csv", 100.0 * positions @ Y_UP_TO_Z_UP, xsens, 30.0, up_axis="y", units="cm",
+               text="walk forward")
+    (source / "sub").mkdir()
+    np.save(source / "sub" / "walk.npy", positions)
+    (source / "sub" / "walk.json").write_text(json.dumps({"joint_names": list(skeleton.JOINT_NAMES),
+                                                          "up_axis": "z", "units": "m"}))  # fps: --input-fps
+    mixamo = [next(iter(load_name_map("mixamo")[name])) for name in skeleton.JOINT_NAMES]
+    jp.save_joint_positions(source / "mixamo.npz", 1000.0 * positions, mixamo, 30.0, units="mm")
+    (source / "notes.txt").write_text("not a motion")
+    assert cli_main([str(source), str(output), "--no-progress", "--input-fps", "30"]) == 0
+    written = sorted(p.relative_to(output).as_posix() for p in output.rglob("*.npz"))
+    assert written == ["mixamo.npz", "sub/walk.npz", "walk.npz"]
+    clips = [MotionClip.load(output / name) for name in written]
+    assert clips[2].text == "walk forward" and clips[2].fps == 50.0
+    assert clips[2].root_pos[-1, 0] - clips[2].root_pos[0, 0] > 0.4  # Y-up +z forward became +x
+    for clip in clips[:2]:  # the same motion in three containers, units, up axes and namings: the same clip
+        np.testing.assert_allclose(clip.root_pos, clips[2].root_pos, atol=1e-5)
+        np.testing.assert_allclose(clip.joint_pos, clips[2].joint_pos, atol=1e-4)
+    report = json.loads((output / "retarget_report.json").read_text())
+    assert report["quality"]["by_input"]["joints"]["clips"] == 3 and report["skipped"] == {}
+
+
+def _one_error_line(capsys) -> str:
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "Traceback" not in err, err
+    return err
+
+
+def test_cli_refuses_folders_without_inputs_and_bad_arguments(tmp_path, capsys):
+    empty, out = tmp_path / "empty", tmp_path / "out"
+    empty.mkdir()
+    assert cli_main([str(empty), str(out), "--no-progress"]) == 2
+    assert "no auto motion inputs" in _one_error_line(capsys) and not out.exists()
+    junk = tmp_path / "junk"
+    junk.mkdir()
+    (junk / "notes.txt").write_text("hello")
+    np.save(junk / "lonely.npy", np.zeros((4, 22, 3)))  # no sidecar .json: not an input under auto
+    assert cli_main([str(junk), str(out), "--no-progress"]) == 2
+    line = _one_error_line(capsys)
+    assert "found 1 .npy, 1 .txt" in line and "sidecar <stem>.json" in line
+    assert cli_main([str(junk), str(junk / "."), "--no-progress"]) == 2
+    assert "is the input folder" in _one_error_line(capsys)
+    (tmp_path / "map.json").write_text('{"pelvis": "Hips"}')
+    for args in (["--units", "inch"], ["--input-fps", "0"], ["--format", "bvh"], ["--name-map", "missing.json"],
+                 ["--name-map", str(tmp_path / "map.json")], ["--fps", "-5"]):
+        assert cli_main([str(junk), str(out), "--no-progress", *args]) == 2, args
+        _one_error_line(capsys)
+    assert cli_main([]) == 2
+    assert "required" in _one_error_line(capsys)
+
+
+def test_cli_skips_an_input_whose_output_is_taken_and_a_broken_file(tmp_path, capsys):
+    from generation.smpl import joint_positions as jp
+
+    source, out = tmp_path / "in", tmp_path / "out"
+    positions, _ = forward_kinematics(walk(duration=1.0).to_z_up())
+    _joint_csv(source / "walk.csv", positions, skeleton.JOINT_NAMES, 30.0)
+    jp.save_joint_positions(source / "walk.npz", positions, skeleton.JOINT_NAMES, 30.0)
+    (tmp_path / "map.json").write_text(json.dumps({name: name for name in skeleton.JOINT_NAMES}))
+    assert cli_main([str(source), str(out), "--no-progress", "--format", "joints", "--up-axis", "z",
+                     "--units", "m", "--name-map", str(tmp_path / "map.json")]) == 1
+    report = json.loads((out / "retarget_report.json").read_text())
+    assert report["written"] == 1 and "would be the output of walk.csv" in report["skipped"]["walk.npz"]
+    assert cli_main([str(source), str(out), "--no-progress", "--skip-existing", "--up-axis", "z", "--units", "m"]) == 1
+    report = json.loads((out / "retarget_report.json").read_text())  # auto finds both; the clash still skips
+    assert report["already_existing"] == ["walk.csv"] and list(report["skipped"]) == ["walk.npz"]
+    broken = tmp_path / "broken"
+    broken.mkdir()
+    (broken / "bad.npz").write_bytes(b"PK\x03\x04 not a zip")
+    capsys.readouterr()
+    assert cli_main([str(broken), str(tmp_path / "out2"), "--no-progress"]) == 2  # nothing could be retargeted
+    assert "skipped 1 inputs" in capsys.readouterr().out
+
+
 def test_ground_shift_puts_stance_feet_on_the_floor_and_none_below():
     from generation.retarget.ik import ground_shift
 
