@@ -35,6 +35,7 @@ from __future__ import annotations
 
 import logging
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -418,6 +419,11 @@ class Retargeter:
             cost[self.indices.joint_qvel[JOINT_NAMES.index(name)]] = self.config.twist_posture_cost
         self.posture = mink.PostureTask(self.model, cost=cost)
         self.posture.set_target(self._default_q(np.zeros(3), np.array([1.0, 0.0, 0.0, 0.0])))
+        # Temporal regularization: the hinge joints pulled towards the previous frame's solution.
+        temporal = np.zeros(self.model.nv)
+        temporal[self.indices.joint_qvel] = self.config.temporal_cost
+        self.temporal = mink.PostureTask(self.model, cost=temporal) if self.config.temporal_cost > 0 else None
+        self._previous: np.ndarray | None = None  # the temporal task's target: the previous frame's solution
         self._foot_bodies = np.array([mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_BODY, b) for b in FOOT_BODIES])
 
     # -- setup
@@ -451,8 +457,13 @@ class Retargeter:
         return tasks
 
     # -- the main entry
-    def retarget(self, motion: Any) -> RetargetResult:
-        """Retarget one motion: an SMPLMotion, or anything with ``fps``, ``joints`` (T, 22, 3), ``name``, ``text``."""
+    def retarget(self, motion: Any, support_height: Callable[[np.ndarray], np.ndarray] | None = None
+                 ) -> RetargetResult:
+        """Retarget one motion: an SMPLMotion, or anything with ``fps``, ``joints`` (T, 22, 3), ``name``, ``text``.
+
+        ``support_height(xy (N, 2)) -> (N,)``: the scene's support surface under a point (default:
+        the floor), for the report's floating check.
+        """
         start = time.perf_counter()
         human = resample_human(human_kinematics(motion), self.config.fps)
         if human.num_frames < 2:
@@ -485,7 +496,7 @@ class Retargeter:
         seconds = time.perf_counter() - start
         from generation.retarget.report import clip_metrics  # report imports this module
 
-        report = clip_metrics(clip, scaled, contacts, self.calibration, self.model)
+        report = clip_metrics(clip, scaled, contacts, self.calibration, self.model, support_height)
         report.update(
             name=clip.name, input="smpl" if human.from_rotations else "joints", frames=clip.num_frames,
             seconds=seconds, solve_seconds=solve_seconds, frames_per_second=clip.num_frames / max(seconds, 1e-12),
@@ -528,6 +539,9 @@ class Retargeter:
                  max_iterations: int) -> int:
         configuration = self.configuration
         all_tasks = [item.task for item in tasks] + [self.posture]
+        if self.temporal is not None and self._previous is not None:
+            self.temporal.set_target(self._previous)
+            all_tasks.append(self.temporal)
         weights = costs**2 / np.sum(costs**2)
 
         def error() -> float:
@@ -555,8 +569,10 @@ class Retargeter:
             targets, bodies, costs = self._set_targets(tasks, scaled, feet, k)
             budget = self.config.max_iterations * (_FIRST_FRAME_ITERATIONS if k == 0 else 1)
             self.step_limit.start(self.configuration.q, active=k > 0)
+            self._previous = qpos[k - 1] if k > 0 else None
             iterations[k] = self._iterate(tasks, targets, bodies, costs, budget)
             qpos[k] = self.configuration.q
+        self._previous = None
         return qpos, iterations
 
     # -- ground contact

@@ -188,7 +188,10 @@ class RetargetConfig:
       steps per frame, stopping early when the weighted RMS position error improves by less than
       ``tolerance`` (m), GMR's rule; each frame starts from the previous solution. ``damping``:
       Levenberg-Marquardt damping; ``posture_cost``: pull towards the default pose (regularizes
-      DoFs no task sees; tiny); ``twist_posture_cost`` replaces it on :data:`TWIST_JOINTS`. Joint
+      DoFs no task sees; tiny); ``twist_posture_cost`` replaces it on :data:`TWIST_JOINTS`.
+      ``temporal_cost``: per hinge joint, a pull towards the previous frame's solution (a posture
+      task whose target moves with the motion), the temporal regularization that keeps an
+      unconverged or ambiguous solve from chattering between frames; 0 switches it off. Joint
       limits are hard (mink ConfigurationLimit), and so is ``max_joint_speed`` (rad/s): no joint
       moves more than that times the frame time from one frame to the next, so an unreachable
       target cannot make the IK flip branches within a frame.
@@ -215,6 +218,7 @@ class RetargetConfig:
     damping: float = 1e-3
     posture_cost: float = 1e-2
     twist_posture_cost: float = 0.1
+    temporal_cost: float = 1.0
     solver: str = "daqp"
     max_joint_speed: float = 12.0
     contact_height: float = 0.03
@@ -246,7 +250,8 @@ class RetargetConfig:
                 raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
         if self.max_iterations < 1:
             raise ValueError(f"max_iterations must be >= 1, got {self.max_iterations}")
-        for name in ("damping", "posture_cost", "twist_posture_cost", "ground_smoothing_frames", "repair_tolerance"):
+        for name in ("damping", "posture_cost", "twist_posture_cost", "temporal_cost", "ground_smoothing_frames",
+                     "repair_tolerance"):
             if getattr(self, name) < 0:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
         for name in ("min_contact_frames", "max_gap_frames", "blend_frames"):

@@ -12,6 +12,16 @@ kinematics of its joint angles, as the tracking environment replays it):
   floor, max over frames (and mean over all frames); ``float_contact_mean``: mean height of the
   stance feet's lowest point during contact (0 = resting on the floor).
 - ``joint_limit_violations``: joint values outside the model's ranges (count, and the largest excess).
+- ``jitter``: per joint group and over all joints (``all``), the RMS second difference of the
+  joint angles (rad per frame, normalised to 50 fps): the frame-to-frame chatter an IK that flips
+  between solutions produces (natural acceleration counts too, hence the thresholds).
+- ``floating_share``: of the frames where a human foot rests (its scaled ankle moves slower than
+  ``FOOT_REST_SPEED``), the share where neither G1 foot's lowest point is within
+  ``FLOAT_TOLERANCE`` of the floor or of a support (``support_height``).
+- ``limit_time``: per joint, the share of frames within ``NEAR_LIMIT`` of a joint limit.
+
+Each of the last three has a threshold (:data:`SUSPECT_THRESHOLDS`); a clip over any of them is
+listed as suspect, with the reasons, in ``suspect`` (per clip) and the report's ``suspect_clips``.
 - ``frames_per_second``: output frames over the wall time of the whole retargeting (resampling,
   scaling, IK, ground correction and G1 forward kinematics; computing these metrics is not
   counted), on one core.
@@ -20,7 +30,7 @@ kinematics of its joint angles, as the tracking environment replays it):
 from __future__ import annotations
 
 import json
-from collections.abc import Iterable, Mapping
+from collections.abc import Callable, Iterable, Mapping
 from typing import Any
 
 import mujoco
@@ -30,10 +40,27 @@ from generation.retarget import mapping
 from generation.retarget.mapping import CORRESPONDENCE, FOOT_KEYS
 from zerowbc_envs.motion.clip import MotionClip
 from zerowbc_envs.robots.g1 import FOOT_BODIES, G1Indices
+from zerowbc_envs.robots.g1_data import JOINT_NAMES
 from zerowbc_envs.utils.rotations import quat_rotate
 
 END_EFFECTOR_GROUPS: tuple[str, ...] = ("wrists", "feet")
 LIMIT_TOLERANCE = 1e-6  # rad
+JITTER_FPS = 50.0  # jitter is reported per frame at this rate
+NEAR_LIMIT = 0.01  # rad
+FLOAT_TOLERANCE = 0.02  # m
+FOOT_REST_SPEED = 0.15  # m/s: a human ankle slower than this rests on something
+# A clip is suspect above any of these. Whole-body jitter: a careful retargeter gets about 0.006 rad
+# on a real box lift. Per group the bar is higher, since natural gait alone puts the legs near
+# 0.012 (a knee swinging 1 rad at 1 Hz accelerates 0.016 rad per frame at 50 fps); a group above
+# it chatters. A joint may sit at its limit for a fifth of a clip; a few floating frames are blends.
+SUSPECT_THRESHOLDS: dict[str, float] = {"jitter": 0.01, "jitter_group": 0.02, "limit_time": 0.2,
+                                        "floating_share": 0.05}
+JOINT_GROUPS: dict[str, tuple[str, ...]] = {
+    "legs": tuple(n for n in JOINT_NAMES if any(k in n for k in ("hip", "knee", "ankle"))),
+    "waist": tuple(n for n in JOINT_NAMES if n.startswith("waist")),
+    "arms": tuple(n for n in JOINT_NAMES if any(k in n for k in ("shoulder", "elbow"))),
+    "wrists": tuple(n for n in JOINT_NAMES if "wrist" in n),
+}
 
 
 def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
@@ -71,8 +98,62 @@ def joint_limit_violations(clip: MotionClip, model: mujoco.MjModel) -> tuple[int
     return int(np.sum(excess > LIMIT_TOLERANCE)), float(max(excess.max(), 0.0))
 
 
+def joint_jitter(clip: MotionClip) -> dict[str, float]:
+    """Per joint group (and ``all``): RMS second difference of the joint angles, rad per frame at 50 fps."""
+    d2 = np.diff(clip.joint_pos, n=2, axis=0) * (clip.fps / JITTER_FPS) ** 2  # a second difference scales as dt^2
+    if len(d2) == 0:
+        return {group: 0.0 for group in (*JOINT_GROUPS, "all")}
+    out = {group: float(np.sqrt(np.mean(d2[:, [JOINT_NAMES.index(n) for n in names]] ** 2)))
+           for group, names in JOINT_GROUPS.items()}
+    out["all"] = float(np.sqrt(np.mean(d2**2)))
+    return out
+
+
+def limit_time(clip: MotionClip, model: mujoco.MjModel) -> dict[str, float]:
+    """Per joint: the share of frames within :data:`NEAR_LIMIT` of either limit."""
+    lo, hi = model.jnt_range[G1Indices.from_model(model).joint_ids].T
+    near = (clip.joint_pos - lo < NEAR_LIMIT) | (hi - clip.joint_pos < NEAR_LIMIT)
+    return {name: float(share) for name, share in zip(JOINT_NAMES, near.mean(axis=0), strict=True)}
+
+
+def floating_frames(clip: MotionClip, scaled: Any, calibration: mapping.Calibration,
+                    support_height: Callable[[np.ndarray], np.ndarray] | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """(resting, floating) (T,) bool: a human foot rests / and yet no G1 foot is on the floor or a support.
+
+    ``support_height(xy (N, 2)) -> (N,)`` is the height of the scene's support under each point
+    (default: the floor, 0); a G1 foot is supported when its lowest point is within
+    :data:`FLOAT_TOLERANCE` of it.
+    """
+    ankles = scaled.positions[:, [mapping.KEYS.index(k) for k in FOOT_KEYS]]
+    speed = np.linalg.norm(np.gradient(ankles, 1.0 / scaled.fps, axis=0), axis=-1)
+    resting = (speed < FOOT_REST_SPEED).any(axis=1)
+    low = foot_lowest_points(clip, calibration)
+    feet_xy = np.stack([clip.body_pos_w[:, clip.body_index(b), :2] for b in FOOT_BODIES], axis=1)
+    ground = np.zeros(low.shape) if support_height is None else support_height(feet_xy.reshape(-1, 2)).reshape(low.shape)
+    supported = (np.abs(low - ground) < FLOAT_TOLERANCE).any(axis=1)
+    return resting, resting & ~supported
+
+
+def suspect_reasons(jitter: Mapping[str, float], limits: Mapping[str, float], floating_share: float) -> list[str]:
+    """Why a clip is suspect (empty when it is not), against :data:`SUSPECT_THRESHOLDS`."""
+    reasons = []
+    if jitter["all"] > SUSPECT_THRESHOLDS["jitter"]:
+        reasons.append(f"jitter {jitter['all']:.4f} rad over all joints")
+    rough = {g: v for g, v in jitter.items() if g != "all" and v > SUSPECT_THRESHOLDS["jitter_group"]}
+    if rough:
+        reasons.append("jitter " + ", ".join(f"{g} {v:.4f} rad" for g, v in rough.items()))
+    pinned = {j: v for j, v in limits.items() if v > SUSPECT_THRESHOLDS["limit_time"]}
+    if pinned:
+        reasons.append("at a joint limit " + ", ".join(f"{j.removesuffix('_joint')} {100 * v:.0f} %"
+                                                       for j, v in pinned.items()))
+    if floating_share > SUSPECT_THRESHOLDS["floating_share"]:
+        reasons.append(f"floating in {100 * floating_share:.0f} % of the human's resting frames")
+    return reasons
+
+
 def clip_metrics(clip: MotionClip, scaled: Any, contacts: np.ndarray, calibration: mapping.Calibration,
-                 model: mujoco.MjModel) -> dict[str, Any]:
+                 model: mujoco.MjModel, support_height: Callable[[np.ndarray], np.ndarray] | None = None
+                 ) -> dict[str, Any]:
     """The metrics of one retargeted clip (``scaled``: its :class:`ScaledHuman` targets)."""
     errors: dict[str, list[np.ndarray]] = {}
     for i, c in enumerate(CORRESPONDENCE):
@@ -86,7 +167,14 @@ def clip_metrics(clip: MotionClip, scaled: Any, contacts: np.ndarray, calibratio
     skates = foot_skate(clip, contacts)
     violations, excess = joint_limit_violations(clip, model)
     stance = low[contacts]
+    jitter = joint_jitter(clip)
+    limits = limit_time(clip, model)
+    resting, floating = floating_frames(clip, scaled, calibration, support_height)
+    floating_share = float(floating.sum() / max(resting.sum(), 1))
     return {
+        "jitter": jitter, "limit_time": limits, "limit_time_max": max(limits.values()),
+        "floating_frames": int(floating.sum()), "floating_share": floating_share,
+        "suspect": suspect_reasons(jitter, limits, floating_share),
         "error": {group: {"mean": float(v.mean()), "max": float(v.max()), "count": int(v.size)}
                   for group, v in by_group.items()},
         "ee_error_mean": float(end_effectors.mean()), "ee_error_max": float(end_effectors.max()),
@@ -145,6 +233,11 @@ def quality_report(results: Iterable[Any]) -> dict[str, Any]:
         "joint_limit_violations": sum(r["joint_limit_violations"] for r in reports),
         "joint_limit_excess_max": max(r["joint_limit_excess_max"] for r in reports),
         "repaired_frames": sum(r.get("repaired_frames", 0) for r in reports),
+        "jitter_max": {g: max(r["jitter"][g] for r in reports) for g in reports[0]["jitter"]},
+        "limit_time_max": max(r["limit_time_max"] for r in reports),
+        "floating_share_max": max(r["floating_share"] for r in reports),
+        "thresholds": dict(SUSPECT_THRESHOLDS),
+        "suspect_clips": {str(r.get("name", i)): r["suspect"] for i, r in enumerate(reports) if r["suspect"]},
     }
 
 
@@ -173,6 +266,20 @@ def format_markdown(quality: Mapping[str, Any], title: str = "Retargeting qualit
             "", "| body group | mean error | max error |", "|---|---|---|",
         ]
         lines += [f"| {group} | {_cm(v['mean'])} | {_cm(v['max'])} |" for group, v in quality["error"].items()]
+        limits = quality["thresholds"]
+        lines += ["", "| smoothness and support (worst clip) | value | suspect above |", "|---|---|---|"]
+        lines += [f"| jitter, {group} (rad/frame at 50 fps) | {v:.4f} | "
+                  f"{limits['jitter'] if group == 'all' else limits['jitter_group']} |"
+                  for group, v in quality["jitter_max"].items()]
+        lines += [f"| time within {NEAR_LIMIT} rad of a joint limit (worst joint) | "
+                  f"{100 * quality['limit_time_max']:.0f} % | {100 * limits['limit_time']:.0f} % |",
+                  f"| floating while the human's foot rests | {100 * quality['floating_share_max']:.0f} % "
+                  f"| {100 * limits['floating_share']:.0f} % |"]
+        suspects = quality["suspect_clips"]
+        lines += ["", f"**Suspect clips: {len(suspects)}**" + ("" if suspects else " (none over a threshold)"), ""]
+        if suspects:
+            lines += ["| clip | why |", "|---|---|"]
+            lines += [f"| {name} | {'; '.join(reasons).replace('|', '/')} |" for name, reasons in suspects.items()]
         if quality.get("by_input"):
             lines += ["", "| input | clips | frames | frames/s |", "|---|---|---|---|"]
             lines += [f"| {kind} | {v['clips']} | {v['frames']} | {v['frames_per_second']:.0f} |"
@@ -190,5 +297,6 @@ def to_json(quality: Mapping[str, Any], **extra: Any) -> str:
     return json.dumps({**quality, **extra}, indent=2, sort_keys=True)
 
 
-__all__ = ["clip_metrics", "foot_lowest_points", "foot_skate", "format_markdown", "joint_limit_violations",
-           "quality_report", "to_json"]
+__all__ = ["SUSPECT_THRESHOLDS", "clip_metrics", "floating_frames", "foot_lowest_points", "foot_skate",
+           "format_markdown", "joint_jitter", "joint_limit_violations", "limit_time", "quality_report",
+           "suspect_reasons", "to_json"]
