@@ -9,8 +9,11 @@ over the wall time of :meth:`Retargeter.retarget` (resampling, scaling, IK, grou
 correction and G1 forward kinematics; the quality metrics are not timed), after one warm-up run,
 with the process pinned to one core and BLAS limited to one thread.
 
+The SMPL inputs are timed again without the IK's temporal regularization (``temporal_cost=0``),
+in the same run, to show its cost.
+
 Run: ``python benchmarks/retarget_speed.py [--motions 2] [--repeats 1] [--json PATH]``.
-Prints two markdown tables (speed, with the ratio to the 200 frames/s target; quality).
+Prints two markdown tables (speed, with the ratio to the 1,000 frames/s target; quality).
 """
 
 from __future__ import annotations
@@ -22,17 +25,17 @@ for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
 
 import argparse  # noqa: E402
 import json  # noqa: E402
-import time  # noqa: E402
 
 import numpy as np  # noqa: E402
 
 from generation.retarget.ik import Retargeter  # noqa: E402
+from generation.retarget.mapping import RetargetConfig  # noqa: E402
 from generation.retarget.report import format_markdown, quality_report  # noqa: E402
 from generation.smpl import skeleton  # noqa: E402
 from generation.smpl.motion import JointMotion, SMPLMotion  # noqa: E402
 from zerowbc_envs.utils import rotations as rot  # noqa: E402
 
-TARGET_FPS = 200.0
+TARGET_FPS = 1000.0  # frames/s on one core, with the temporal regularization on
 _ANKLE_HEIGHT = 0.077  # neutral flat-foot ankle height above the sole
 
 
@@ -110,25 +113,29 @@ def run(per_task: int = 2, repeats: int = 1, seed: int = 0) -> dict:
     pinned = pin_to_one_core()
     motions = benchmark_motions(per_task, seed)
     retargeter = Retargeter()
-    retargeter.retarget(motions[0])  # warm-up (caches, first-call costs)
+    plain = Retargeter(RetargetConfig(temporal_cost=0.0))
+    for r in (retargeter, plain):
+        r.retarget(motions[0])  # warm-up (caches, first-call costs)
     rows, results = {}, []
-    for kind, convert in (("smpl", lambda m: m), ("joints", JointMotion.from_smpl)):
+    runs = (("smpl", lambda m: m, retargeter), ("joints", JointMotion.from_smpl, retargeter),
+            ("smpl, no temporal task", lambda m: m, plain))
+    for kind, convert, retargeter in runs:
         inputs = [convert(m) for m in motions]
         frames, seconds = 0, 0.0
         for _ in range(repeats):
             for motion in inputs:
-                start = time.perf_counter()
                 result = retargeter.retarget(motion)
-                seconds += time.perf_counter() - start
+                seconds += result.report["seconds"]  # the retargeting itself, not the quality metrics
                 frames += result.clip.num_frames
-                results.append(result)
+                if retargeter is not plain:
+                    results.append(result)
         rows[kind] = {"motions": len(inputs), "frames": frames, "seconds": seconds, "frames_per_second": frames / seconds}
     quality = quality_report(results[: len(motions)] + results[repeats * len(motions): (repeats + 1) * len(motions)])
     return {"pinned": pinned, "rows": rows, "quality": quality, "motions": [m.name for m in motions]}
 
 
 def speed_table(rows: dict) -> str:
-    lines = ["| input | motions | frames | seconds | frames/s | vs 200 frames/s |", "|---|---|---|---|---|---|"]
+    lines = [f"| input | motions | frames | seconds | frames/s | vs {TARGET_FPS:.0f} frames/s |", "|---|---|---|---|---|---|"]
     for kind, row in rows.items():
         lines.append(f"| {kind} | {row['motions']} | {row['frames']} | {row['seconds']:.2f} | "
                      f"{row['frames_per_second']:.0f} | {row['frames_per_second'] / TARGET_FPS:.2f}x |")
