@@ -6,8 +6,6 @@ orientation check existed; the round trip covers every format in both directions
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 import pytest
 
