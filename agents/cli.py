@@ -30,10 +30,11 @@ def _user_errors(command):
     @functools.wraps(command)
     def run(args: argparse.Namespace) -> int:
         from agents.torchrl.checkpoint_io import CheckpointError
+        from agents.torchrl.run_dir import RunFolderError
 
         try:
             return command(args)
-        except (CheckpointError, FileNotFoundError) as error:
+        except (CheckpointError, FileNotFoundError, RunFolderError) as error:
             raise env_cli.CLIError(str(error)) from error
 
     return run
@@ -56,22 +57,42 @@ def _train_overrides(args: argparse.Namespace) -> dict:
 
 
 def cmd_train(args: argparse.Namespace) -> int:
-    from agents.torchrl.train import TrainConfig, Trainer
+    from agents.torchrl.run_dir import RunLock, check_new_run, clean_temporary_files
+    from agents.torchrl.train import CHECKPOINT_NAME, TrainConfig, Trainer, TrainingInterrupted
 
-    config = TrainConfig(**_train_overrides(args))
-    trainer = Trainer(config, resume=args.resume)
-    logger.info("training %s from iteration %d to %d in %s", config.variant, trainer.iteration,
-                config.iterations, config.out_dir)
     try:
-        trainer.train(progress=not args.quiet)
-    finally:
-        trainer.close()
+        config = TrainConfig(**_train_overrides(args))
+    except (TypeError, ValueError) as error:
+        raise env_cli.CLIError(str(error)) from error
+    with RunLock(config.out_dir):
+        for path in clean_temporary_files(config.out_dir):
+            logger.info("removed %s, left by an interrupted write", path.name)
+        check_new_run(config.out_dir, CHECKPOINT_NAME, resume=args.resume, init_from=config.init_from,
+                      force=args.force)
+        try:
+            trainer = Trainer(config, resume=args.resume)
+        except ValueError as error:  # a checkpoint that does not fit this run
+            raise env_cli.CLIError(str(error)) from error
+        if trainer.iteration >= config.iterations:
+            trainer.close()
+            raise env_cli.CLIError(f"the run in {config.out_dir} is already at iteration {trainer.iteration}; "
+                                   f"pass --iterations above it to continue")
+        logger.info("training %s from iteration %d to %d in %s", config.variant, trainer.iteration,
+                    config.iterations, config.out_dir)
+        try:
+            trainer.train(progress=not args.quiet)
+        except TrainingInterrupted as interrupted:
+            print(f"zerowbc train: {interrupted}", file=sys.stderr)
+            return 130
+        finally:
+            trainer.close()
     return 0
 
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
     from agents.evaluate import evaluate, to_markdown, write_results
 
+    env_cli.writable_folder(args.out)
     policy = env_cli.load_policy(args.policy)
     if policy is env_cli.feedforward:
         from agents.policies import FeedforwardPolicy
@@ -92,6 +113,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
 def cmd_export(args: argparse.Namespace) -> int:
     from agents.export import export
 
+    env_cli.writable_folder(args.out)  # before the work: a file or a read-only place is one error line
     onnx_path, manifest_path = export(args.policy, args.out)
     print(f"written: {onnx_path}, {manifest_path}")
     return 0
@@ -119,6 +141,8 @@ def build_parser() -> argparse.ArgumentParser:
     train.add_argument("--lr-bounds", dest="lr_bounds", type=float, nargs=2, metavar=("LOW", "HIGH"),
                        help="range of the KL-adaptive learning rate")
     train.add_argument("--resume", action="store_true", help="continue the run in --out-dir exactly")
+    train.add_argument("--force", action="store_true",
+                       help="start a new run in an --out-dir that holds one (its checkpoint and logs are removed)")
     train.add_argument("--init-from", dest="init_from",
                        help="start a new run from another run's checkpoint.pt (model, optimizer, normalizers)")
     train.set_defaults(run=_user_errors(cmd_train))

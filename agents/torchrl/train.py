@@ -13,6 +13,9 @@ from __future__ import annotations
 import dataclasses
 import json
 import logging
+import math
+import signal
+import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -45,6 +48,17 @@ CHECKPOINT_NAME = "checkpoint.pt"
 POLICY_NAME = "policy.pt"  # the actor alone (no optimizer, critic or history): what evaluation and demos load
 POLICY_KEYS = ("format", "iteration", "actor", "config", "structure")
 CHECKPOINT_FORMAT = "zerowbc.tracker"
+HISTORY_NAME = "history.json"
+MAX_RESET_NOISE_SCALE = 10.0  # beyond this the reference-state noise throws robots off their feet
+
+
+class TrainingInterrupted(Exception):
+    """Ctrl-C during training: a checkpoint of the last finished iteration was written."""
+
+    def __init__(self, iteration: int, path: Path) -> None:
+        super().__init__(f"interrupted at iteration {iteration}; checkpoint written to {path}; continue with --resume")
+        self.iteration = iteration
+        self.path = path
 
 
 @dataclass(frozen=True)
@@ -84,6 +98,36 @@ class TrainConfig:
     model: ModelConfig = field(default_factory=ModelConfig)
 
     def __post_init__(self) -> None:
+        variants = ("ours", "wo_curr", "wo_as", "wo_fc", "wo_interact", "general")
+        if self.variant not in variants:
+            raise ValueError(f"variant must be one of {variants}, got {self.variant!r}")
+        for name in ("num_envs", "steps_per_env", "iterations", "epochs", "minibatches", "checkpoint_every"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise ValueError(f"{name} must be a whole number >= 1, got {value!r}")
+        if self.torch_threads is not None and self.torch_threads < 1:
+            raise ValueError(f"torch_threads must be >= 1, got {self.torch_threads}")
+        finite = {k: getattr(self, k) for k in ("learning_rate", "kl_target", "gamma", "lam", "clip", "entropy",
+                                                "value_coef", "max_grad_norm", "reset_noise_scale",
+                                                "init_norm_samples")}
+        bad = [k for k, v in finite.items() if not math.isfinite(v)]
+        if bad:
+            raise ValueError(f"{bad[0]} must be a finite number, got {finite[bad[0]]}")
+        for name in ("learning_rate", "kl_target", "clip", "max_grad_norm", "init_norm_samples"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
+        for name in ("entropy", "value_coef"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
+        if not (0 < self.gamma <= 1 and 0 <= self.lam <= 1):
+            raise ValueError(f"gamma must be in (0, 1] and lam in [0, 1], got {self.gamma}, {self.lam}")
+        if not 0 <= self.reset_noise_scale <= MAX_RESET_NOISE_SCALE:
+            raise ValueError(f"reset_noise_scale must be in [0, {MAX_RESET_NOISE_SCALE}], got {self.reset_noise_scale}")
+        low, high = self.lr_bounds
+        if not (math.isfinite(low) and math.isfinite(high) and 0 < low <= high):
+            raise ValueError(f"lr_bounds must be LOW HIGH with 0 < LOW <= HIGH, got {low} {high}")
+        if not low <= self.learning_rate <= high:
+            raise ValueError(f"learning_rate {self.learning_rate} lies outside lr_bounds {self.lr_bounds}")
         if (self.num_envs * self.steps_per_env) % self.minibatches:
             raise ValueError("num_envs * steps_per_env must be divisible by minibatches")
 
@@ -154,6 +198,31 @@ def adapt_learning_rate(lr: float, kl: float, target: float, bounds: tuple[float
     return float(min(max(lr, bounds[0]), bounds[1]))
 
 
+class _DeferredInterrupt:
+    """Ctrl-C during training finishes the current iteration, then checkpoints (a second one aborts).
+
+    An interrupt in the middle of an update would leave the model between iterations, which no
+    checkpoint could resume exactly.
+    """
+
+    def __init__(self) -> None:
+        self.requested = False
+        self._previous = None
+        if threading.current_thread() is threading.main_thread():
+            self._previous = signal.signal(signal.SIGINT, self._handle)
+
+    def _handle(self, signum, frame) -> None:
+        if self.requested:
+            raise KeyboardInterrupt
+        self.requested = True
+        logger.warning("interrupt: finishing this iteration and writing a checkpoint (Ctrl-C again aborts)")
+
+    def restore(self) -> None:
+        if self._previous is not None:
+            signal.signal(signal.SIGINT, self._previous)
+            self._previous = None
+
+
 class Trainer:
     """Owns the env, the models, the optimizer and the curriculum; ``train()`` runs the iterations."""
 
@@ -184,6 +253,7 @@ class Trainer:
         self._writer = None
         if resume:
             self.load(self.out_dir / CHECKPOINT_NAME)
+            self.reconcile_companions()
         elif config.init_from:
             self.warm_start(Path(config.init_from))
         self.sampler.push_to(self.native)
@@ -204,11 +274,31 @@ class Trainer:
         return {k: {n: (s.start, s.stop) for n, s in v.items()} for k, v in self.native.observation_structure.items()}
 
     def save(self) -> Path:
+        """checkpoint.pt, policy.pt and history.json of the same iteration.
+
+        The companions are written first and checkpoint.pt last: a kill in between leaves a
+        checkpoint older than its companions at worst, and :meth:`reconcile_companions` rewrites
+        them from the checkpoint at the next start.
+        """
         path = self.out_dir / CHECKPOINT_NAME
         state = self.state_dict()
-        save_checkpoint(state, path)
+        self._write_history()
         save_checkpoint(policy_state(state), self.out_dir / POLICY_NAME)
+        save_checkpoint(state, path)
         return path
+
+    def reconcile_companions(self) -> None:
+        """After a resume: make policy.pt and history.json those of the loaded checkpoint."""
+        policy = self.out_dir / POLICY_NAME
+        try:
+            stale = load_checkpoint(policy, CHECKPOINT_FORMAT).get("iteration") != self.iteration
+        except (FileNotFoundError, ValueError):
+            stale = True
+        if stale:
+            logger.warning("%s did not match checkpoint iteration %d; rewritten from the checkpoint", policy,
+                           self.iteration)
+            save_checkpoint(policy_state(self.state_dict()), policy)
+        self._write_history()
 
     def _read_checkpoint(self, path: Path, hint: str) -> dict:
         if not path.is_file():
@@ -246,7 +336,11 @@ class Trainer:
             raise ValueError(f"{path} is not a full training checkpoint (no optimizer or curriculum); "
                              "--resume needs a run's checkpoint.pt, --init-from also takes this file")
         self._restore_model(state)
-        self.sampler.load_state_dict(state["curriculum"])
+        try:
+            self.sampler.load_state_dict(state["curriculum"])
+        except ValueError as error:
+            raise ValueError(f"{path}: its curriculum does not fit this run's motions ({error}); resume with the "
+                             f"run's own --motions, or start a new run from it with --init-from") from None
         self.iteration = state["iteration"]
         self.history = state["history"]
         self.config_changes = state.get("config_changes", [])
@@ -265,6 +359,7 @@ class Trainer:
                               total_frames=frames * max(target - self.iteration, 0),
                               auto_register_policy_transforms=False, use_buffers=True)
         bar = None
+        interrupt = _DeferredInterrupt()
         if progress:
             from tqdm import tqdm
 
@@ -287,10 +382,12 @@ class Trainer:
                                     mpjpe=f"{stats.get('mpjpe', float('nan')):.3f}")
                 if self.iteration % cfg.checkpoint_every == 0 or self.iteration >= target:
                     self.save()
-                    self._write_history()
                 if self.iteration >= target:
                     break
+                if interrupt.requested:
+                    raise TrainingInterrupted(self.iteration, self.save())
         finally:
+            interrupt.restore()
             collector.shutdown()
             if bar is not None:
                 bar.close()
@@ -355,7 +452,7 @@ class Trainer:
                 self._writer.add_scalar(key if "/" in key else f"train/{key}", value, self.iteration)
 
     def _write_history(self) -> None:
-        atomic_write_text(self.out_dir / "history.json", json.dumps(self.history))
+        atomic_write_text(self.out_dir / HISTORY_NAME, json.dumps(self.history))
 
     def close(self) -> None:
         if self._writer is not None:
