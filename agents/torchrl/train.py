@@ -274,17 +274,18 @@ class Trainer:
         return {k: {n: (s.start, s.stop) for n, s in v.items()} for k, v in self.native.observation_structure.items()}
 
     def save(self) -> Path:
-        """checkpoint.pt, policy.pt and history.json of the same iteration.
+        """checkpoint.pt, then policy.pt and history.json of the same iteration.
 
-        The companions are written first and checkpoint.pt last: a kill in between leaves a
-        checkpoint older than its companions at worst, and :meth:`reconcile_companions` rewrites
+        The checkpoint is the authority and goes first: a kill before the companions are written
+        leaves them one checkpoint behind, never ahead (a history ahead of its checkpoint would
+        list an iteration that the resume recomputes), and :meth:`reconcile_companions` rewrites
         them from the checkpoint at the next start.
         """
         path = self.out_dir / CHECKPOINT_NAME
         state = self.state_dict()
-        self._write_history()
-        save_checkpoint(policy_state(state), self.out_dir / POLICY_NAME)
         save_checkpoint(state, path)
+        save_checkpoint(policy_state(state), self.out_dir / POLICY_NAME)
+        self._write_history()
         return path
 
     def reconcile_companions(self) -> None:
