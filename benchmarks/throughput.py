@@ -4,9 +4,13 @@ Measured side by side in one run, on the same states:
 1. one environment's ``step`` driven by the reference-feedforward baseline, each step paired with
 2. raw ``mj_step`` x decimation replayed right after it from the state and control it started from;
 3. the native vector environment at several batch sizes, timing its physics call separately
-   so that the work beyond physics is reported as a fraction of the physics time.
+   so that the work beyond physics is reported as a fraction of the physics time;
+4. the cost of scenes: the same clips on the empty floor and with a typical scene (a sofa, a
+   chair, a box and a ball around the robot, from the prop pool), with and without the robot-prop
+   contact sensors of the undesired-contacts term, stepped in alternating blocks; and the cost of
+   a reset that changes the scene (props resized on the sub-environment's model, mj_setConst).
 
-Run: ``python benchmarks/throughput.py [--steps 2000] [--batch-sizes 1 8 32 64 128]``.
+Run: ``python benchmarks/throughput.py [--steps 2000] [--batch-sizes 1 8 32 64 128] [--scene-batch 32]``.
 Prints a markdown table; ``--csv PATH`` also writes the rows.
 """
 
@@ -148,11 +152,76 @@ def physics_thread_scaling(num_envs: int, steps: int, seed: int) -> float:
     return times["serial"] / times["threads"]
 
 
+def typical_scene():
+    """Props around the origin as the egocentric dataset places them: a sofa behind, a chair to the
+    side, a box and a ball ahead (near enough that some clips touch them)."""
+    from zerowbc_envs.scene.layout import SceneSpec
+    from zerowbc_envs.scene.props import PropSpec
+
+    return SceneSpec((
+        PropSpec("sofa", x=-1.2, size=(0.9, 1.8, 0.85), seat_height=0.42),
+        PropSpec("chair", x=0.2, y=1.2, yaw=-1.57, size=(0.5, 0.5, 0.9), seat_height=0.45, style="four_legs"),
+        PropSpec("box", x=0.9, y=0.4, size=(0.35, 0.35, 0.35)),
+        PropSpec("ball", x=1.0, y=-0.5, size=(0.22, 0.22, 0.22)),
+    ))
+
+
+def scene_cost(num_envs: int, steps: int, seed: int, block: int = 5) -> dict[str, dict[str, float]]:
+    """Env steps/s of the builtin clips on the empty floor, with the typical scene, and with the scene but
+    no robot-prop contact sensors, stepped in alternating blocks; and the time of a scene-changing reset."""
+    from zerowbc_envs.motion.library import MotionLibrary
+    from zerowbc_envs.tasks.tracking.config import SceneConfig, TrackingEnvConfig
+
+    clips = list(MotionLibrary.builtin().clips)
+    scene = typical_scene()
+    with_scene = [dataclasses.replace(clip, scene=scene) for clip in clips]
+    variants = {
+        "empty floor": (TrackingEnvConfig(), clips),
+        "typical scene": (TrackingEnvConfig(), with_scene),
+        "typical scene, no prop-contact sensors": (
+            TrackingEnvConfig(scene=SceneConfig(allowed_contacts=())), with_scene),
+    }
+    envs = {}
+    for name, (config, motions) in variants.items():
+        env = gym.make_vec(TRACKING_ENV_ID, num_envs=num_envs, vectorization_mode="vector_entry_point",
+                           config=config, motions=motions).unwrapped
+        env.reset(seed=seed)
+        for _ in range(20):
+            env.step(env.reference_action())
+        envs[name] = env
+    times = dict.fromkeys(envs, 0.0)
+    for _ in range(max(steps // block, 1)):
+        for name, env in envs.items():
+            start = time.perf_counter()
+            for _ in range(block):
+                env.step(env.reference_action())
+            times[name] += time.perf_counter() - start
+    env_steps = max(steps // block, 1) * block * num_envs
+    out = {name: {"env_steps_per_s": env_steps / t, "nsensor": envs[name].core.model.nsensor,
+                  "nq": envs[name].core.model.nq} for name, t in times.items()}
+    # A reset that changes the scene: two scenes alternate on every sub-environment.
+    other = dataclasses.replace(clips[0], name="other", scene=dataclasses.replace(scene, props=scene.props[:2]))
+    core_env = gym.make_vec(TRACKING_ENV_ID, num_envs=num_envs, vectorization_mode="vector_entry_point",
+                            motions=[with_scene[0], other]).unwrapped
+    core = core_env.core
+    ids = np.arange(num_envs)
+    rngs = [np.random.default_rng(seed + i) for i in ids]
+    for kind, clip_of in (("scene change", lambda k: k % 2), ("same scene", lambda k: 0)):
+        start = time.perf_counter()
+        for k in range(10):
+            core.reset_envs(ids, rngs, start=(clip_of(k), 0))
+        out[f"reset, {kind}"] = {"reset_us": 1e6 * (time.perf_counter() - start) / (10 * num_envs)}
+    for env in (*envs.values(), core_env):
+        env.close()
+    return out
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--steps", type=int, default=2000, help="control steps for the single env")
     parser.add_argument("--vector-steps", type=int, default=100, help="control steps per vector batch size")
     parser.add_argument("--batch-sizes", type=int, nargs="+", default=[8, 32, 64, 128])
+    parser.add_argument("--scene-batch", type=int, default=32, help="batch size of the scene-cost rows (0: skip)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--csv", type=str, default=None)
     args = parser.parse_args()
@@ -188,6 +257,18 @@ def main() -> None:
               f"{100 * row['beyond_physics']:.1f}% | {vs} |")
     scaling = physics_thread_scaling(64, args.vector_steps, args.seed)
     print(f"\nraw physics alone, 64 robots: all-core / one-core speed-up, measured interleaved: {scaling:.2f}")
+    if args.scene_batch > 0:
+        cost = scene_cost(args.scene_batch, args.vector_steps, args.seed)
+        empty = cost["empty floor"]["env_steps_per_s"]
+        print(f"\nscenes, vector env of {args.scene_batch}, builtin clips, alternating blocks:\n")
+        print("| variant | model nq / sensors | env steps/s | vs empty floor |")
+        print("|---|---:|---:|---:|")
+        for name, row in cost.items():
+            if "env_steps_per_s" in row:
+                print(f"| {name} | {row['nq']} / {row['nsensor']} | {row['env_steps_per_s']:.0f} | "
+                      f"{row['env_steps_per_s'] / empty:.2f} |")
+        print(f"\nreset per sub-environment: {cost['reset, scene change']['reset_us']:.0f} us when the scene changes "
+              f"(props resized, mj_setConst), {cost['reset, same scene']['reset_us']:.0f} us when it stays")
     if args.csv:
         with open(args.csv, "w", newline="") as handle:
             writer = csv.DictWriter(handle, fieldnames=list(rows[-1]))

@@ -23,7 +23,13 @@ g_inter            (T, 33)      interaction targets, layout :data:`G_INTER_LAYOU
 difficulty         ()           int rating 1-10, 0 when unrated
 text               ()           str instruction or description
 source             ()           str provenance (file, generator, dataset)
+scene_json         ()           optional: str, the clip's scene (props, room) as JSON
 =================  ===========  ==========================================================
+
+``scene_json`` (:meth:`SceneSpec.to_json`) is present only for clips that name a scene; files
+without it load with ``scene`` None. Optional keys like it are added within format version 1:
+readers ignore keys they do not know (an older reader tracks such a clip on the empty floor),
+and the version only changes when a key's meaning or a required key changes.
 
 ``g_inter`` holds, in world coordinates, the positions (15) and linear
 velocities (15) of root, left wrist, right wrist, left foot and right foot,
@@ -41,6 +47,7 @@ from pathlib import Path
 import numpy as np
 
 from zerowbc_envs.robots.g1 import INTERACTION_KEYS, JOINT_NAMES
+from zerowbc_envs.scene.layout import SceneSpec
 from zerowbc_envs.utils.atomic import atomic_write
 
 FORMAT_VERSION = 1
@@ -103,6 +110,7 @@ class MotionClip:
     source: str = ""
     name: str = ""
     joint_names: tuple[str, ...] = field(default=JOINT_NAMES)
+    scene: SceneSpec | None = None  # the props the motion interacts with (world frame of the clip)
 
     def __post_init__(self) -> None:
         for key in _ARRAY_FIELDS:
@@ -159,6 +167,8 @@ class MotionClip:
                                         f"(norms {norms.min():.4f}..{norms.max():.4f}); normalize them (wxyz)")
         if not 0 <= self.difficulty <= 10:
             raise MotionFormatError(f"{where}: field 'difficulty' must be 1-10 (0 = unrated), got {self.difficulty}")
+        if self.scene is not None and not isinstance(self.scene, SceneSpec):
+            raise MotionFormatError(f"{where}: field 'scene' must be a SceneSpec or None, got {type(self.scene).__name__}")
 
     def body_index(self, name: str) -> int:
         try:
@@ -174,6 +184,8 @@ class MotionClip:
             joint_names=np.array(self.joint_names), body_names=np.array(self.body_names),
             difficulty=np.array(self.difficulty), text=np.array(self.text), source=np.array(self.source),
         )
+        if self.scene is not None:
+            arrays["scene_json"] = np.array(self.scene.to_json())
         return arrays
 
     def save(self, path: str | os.PathLike) -> Path:
@@ -213,10 +225,23 @@ class MotionClip:
             joint_names=tuple(arrays["joint_names"].tolist()),
             difficulty=int(arrays.get("difficulty", 0)), text=str(arrays.get("text", "")),
             source=str(arrays.get("source", "")), name=str(path),  # errors name the file
-            **{key: arrays[key] for key in _ARRAY_FIELDS},
+            scene=_read_scene(arrays, path), **{key: arrays[key] for key in _ARRAY_FIELDS},
         )
         clip.name = path.stem
         return clip
+
+
+def _read_scene(arrays: dict[str, np.ndarray], path: Path) -> SceneSpec | None:
+    if "scene_json" not in arrays:
+        return None
+    value = arrays["scene_json"]
+    if value.shape != () or value.dtype.kind != "U":
+        raise MotionFormatError(f"{path}: field 'scene_json' must be one string, got dtype {value.dtype} "
+                                f"shape {value.shape}")
+    try:
+        return SceneSpec.from_json(str(value))
+    except ValueError as error:
+        raise MotionFormatError(f"{path}: field 'scene_json': {error}") from None
 
 
 def reorder_joints(values: np.ndarray, names: list[str] | tuple[str, ...]) -> np.ndarray:

@@ -452,9 +452,12 @@ class G1Indices:
             model, mujoco.mjtObj.mjOBJ_JOINT, "floating_base_joint") >= 0 else _free_joint(model)
         joint_ids = np.array([jid(name) for name in JOINT_NAMES])
         body = lambda name: mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, name)  # noqa: E731
+        # The per-body net-force sensors (``<body>_contact``); other contact sensors (a scene's
+        # robot-prop pairs) are read by name elsewhere.
+        sensor_names = [mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_SENSOR, s) or "" for s in range(model.nsensor)]
         contact_names = tuple(
-            mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_SENSOR, s).removesuffix("_contact")
-            for s in range(model.nsensor) if model.sensor_type[s] == mujoco.mjtSensor.mjSENS_CONTACT
+            name.removesuffix("_contact") for s, name in enumerate(sensor_names)
+            if model.sensor_type[s] == mujoco.mjtSensor.mjSENS_CONTACT and name.endswith("_contact")
         )
         return cls(
             root_qpos=np.arange(model.jnt_qposadr[root], model.jnt_qposadr[root] + 7),

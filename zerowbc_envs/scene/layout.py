@@ -4,12 +4,18 @@
 to any MjSpec (the robot's, for the tracking task); :func:`build_scene_model` compiles it alone,
 with a free camera, for rendering the human's egocentric view. Prop bodies are named
 ``prop<i>_<kind>`` in the order of ``SceneSpec.props``.
+
+A scene is data: :meth:`SceneSpec.to_json` / :meth:`SceneSpec.from_json` write and read it as
+plain JSON (a motion clip stores it so), validated by the dataclasses on the way in.
 """
 
 from __future__ import annotations
 
+import dataclasses
+import json
 import math
 from dataclasses import dataclass, field
+from typing import Any
 
 import mujoco
 import numpy as np
@@ -20,6 +26,8 @@ FLOOR_TEXTURES: tuple[str, ...] = ("checker", "flat", "gradient")
 ROOM_HALF_EXTENT = (6.0, 6.0)  # m, walls this far from the origin
 WALL_HEIGHT = 2.8
 EGO_CAMERA = "ego_camera"
+MAX_SCENE_PROPS = 64  # a scene read from a file names at most this many props
+MAX_SCENE_JSON_CHARS = 1_000_000
 
 
 @dataclass(frozen=True)
@@ -66,8 +74,97 @@ class SceneSpec:
     props: tuple[PropSpec, ...] = ()
     room: RoomStyle = field(default_factory=RoomStyle)
 
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "props", tuple(self.props))
+        if not all(isinstance(p, PropSpec) for p in self.props):
+            raise ValueError("SceneSpec.props must hold PropSpec objects")
+        if len(self.props) > MAX_SCENE_PROPS:
+            raise ValueError(f"a scene holds at most {MAX_SCENE_PROPS} props, got {len(self.props)}")
+        if not isinstance(self.room, RoomStyle):
+            raise ValueError(f"SceneSpec.room must be a RoomStyle, got {type(self.room).__name__}")
+
     def body_names(self) -> tuple[str, ...]:
         return tuple(prop_body_name(i, p.kind) for i, p in enumerate(self.props))
+
+    # ------------------------------------------------------------------ JSON
+    def to_dict(self) -> dict[str, Any]:
+        return {"props": [dataclasses.asdict(p) for p in self.props], "room": dataclasses.asdict(self.room)}
+
+    def to_json(self) -> str:
+        return json.dumps(self.to_dict(), sort_keys=True, separators=(",", ":"), allow_nan=False)
+
+    @classmethod
+    def from_dict(cls, data: Any) -> SceneSpec:
+        """Inverse of :meth:`to_dict`; ``ValueError`` with one line naming the first bad entry."""
+        data = _checked_dict(data, "scene", ("props", "room"))
+        props = data.get("props", [])
+        if not isinstance(props, list):
+            raise ValueError(f"scene: 'props' must be a list, got {type(props).__name__}")
+        if len(props) > MAX_SCENE_PROPS:
+            raise ValueError(f"scene: at most {MAX_SCENE_PROPS} props, got {len(props)}")
+        specs = tuple(_from_fields(PropSpec, item, f"scene.props[{i}]") for i, item in enumerate(props))
+        room = _from_fields(RoomStyle, data["room"], "scene.room") if "room" in data else RoomStyle()
+        return cls(props=specs, room=room)
+
+    @classmethod
+    def from_json(cls, text: str) -> SceneSpec:
+        if not isinstance(text, str) or len(text) > MAX_SCENE_JSON_CHARS:
+            raise ValueError(f"scene JSON must be a string of at most {MAX_SCENE_JSON_CHARS} characters")
+        try:
+            data = json.loads(text, parse_constant=_reject_constant)
+        except (json.JSONDecodeError, RecursionError) as error:
+            raise ValueError(f"scene: not valid JSON ({error})") from None
+        return cls.from_dict(data)
+
+
+def _reject_constant(name: str) -> float:
+    raise ValueError(f"scene: {name} is not a number a scene may hold")
+
+
+def _checked_dict(data: Any, where: str, known: tuple[str, ...]) -> dict[str, Any]:
+    if not isinstance(data, dict):
+        raise ValueError(f"{where}: expected a JSON object, got {type(data).__name__}")
+    unknown = sorted(set(data) - set(known))
+    if unknown:
+        raise ValueError(f"{where}: unknown keys {unknown}; expected some of {sorted(known)}")
+    return data
+
+
+def _value(value: Any, like: Any, where: str) -> Any:
+    """``value`` (from JSON) as the type of the field default ``like``: float, str, bool or tuple."""
+    if isinstance(like, bool):
+        if not isinstance(value, bool):
+            raise ValueError(f"{where}: expected true or false, got {value!r}")
+        return value
+    if isinstance(like, (int, float)):
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+            raise ValueError(f"{where}: expected a finite number, got {value!r}")
+        return float(value)
+    if isinstance(like, str):
+        if not isinstance(value, str):
+            raise ValueError(f"{where}: expected a string, got {value!r}")
+        return value
+    if not isinstance(value, list):
+        raise ValueError(f"{where}: expected a list, got {value!r}")
+    if like and isinstance(like[0], tuple):  # any number of fixed-length rows (light positions)
+        return tuple(_value(v, like[0], f"{where}[{i}]") for i, v in enumerate(value))
+    if len(value) != len(like):
+        raise ValueError(f"{where}: expected {len(like)} numbers, got {value!r}")
+    return tuple(_value(v, d, f"{where}[{i}]") for i, (v, d) in enumerate(zip(value, like)))
+
+
+def _from_fields(cls, data: Any, where: str):
+    """A ``cls`` dataclass (PropSpec, RoomStyle) from a JSON object; its ``__post_init__`` validates."""
+    names = tuple(f.name for f in dataclasses.fields(cls))
+    data = _checked_dict(data, where, names)
+    defaults = cls(kind="box") if cls is PropSpec else cls()
+    if cls is PropSpec and "kind" not in data:
+        raise ValueError(f"{where}: missing 'kind'")
+    kwargs = {name: _value(value, getattr(defaults, name), f"{where}.{name}") for name, value in data.items()}
+    try:
+        return cls(**kwargs)
+    except (ValueError, TypeError) as error:
+        raise ValueError(f"{where}: {error}") from None
 
 
 def prop_body_name(index: int, kind: str) -> str:

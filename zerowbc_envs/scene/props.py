@@ -152,6 +152,7 @@ def _add_free_geoms(body, prop: PropSpec, name: str, rgba, default) -> None:
     geom.condim = 6  # rolling friction acts
     # A football is a thin shell: I = 2/3 m r^2, not a solid sphere's 2/5.
     body.explicitinertial = True
+    body.ipos, body.iquat = (0.0, 0.0, 0.0), (1.0, 0.0, 0.0, 0.0)  # unset, the compiler puts the centre of mass at ``pos``
     body.mass = prop.default_mass()
     body.inertia = np.full(3, 2.0 / 3.0 * prop.default_mass() * radius**2)
     geom.mass = 0.0

@@ -183,6 +183,49 @@ class DomainRandomizationConfig:
     pushes: bool = True
 
 
+# Robot bodies whose contact with a prop of a kind is the task, not an undesired contact: sitting on
+# a sofa or chair (pelvis, hip links, thighs), carrying a box (forearms and wrists). Feet and the
+# wrist_yaw hands may touch anything anyway (g1.CONTACT_ALLOWED_BODIES).
+_SEAT_BODIES = ("pelvis",) + tuple(f"{side}_hip_{axis}_link" for side in ("left", "right")
+                                   for axis in ("pitch", "roll", "yaw"))
+_FOREARM_BODIES = tuple(f"{side}_{link}_link" for side in ("left", "right")
+                        for link in ("elbow", "wrist_roll", "wrist_pitch"))
+PROP_CONTACT_BODIES: tuple[tuple[str, tuple[str, ...]], ...] = (
+    ("sofa", _SEAT_BODIES), ("chair", _SEAT_BODIES), ("box", _FOREARM_BODIES),
+)
+
+
+@dataclass(frozen=True)
+class SceneConfig:
+    """Props of the clips' scenes in the physics (zerowbc_envs.scene.pool).
+
+    ``pool``: template bodies per prop kind, e.g. ``{"sofa": 1, "box": 2}``; None sizes it from the
+    motion library (the most props of each kind any clip names), so that a library without scenes
+    keeps the empty floor and its model unchanged. A clip that names more props of a kind than the
+    pool holds is refused. ``allowed_contacts``: per prop kind, the robot bodies whose contact with
+    such a prop is not an undesired contact. ``enabled=False`` ignores the clips' scenes.
+    """
+
+    enabled: bool = True
+    pool: tuple[tuple[str, int], ...] | None = None
+    allowed_contacts: tuple[tuple[str, tuple[str, ...]], ...] = PROP_CONTACT_BODIES
+
+    def __post_init__(self) -> None:
+        from zerowbc_envs.scene.pool import PropPool
+        from zerowbc_envs.scene.props import PROP_KINDS
+
+        if self.pool is not None:
+            object.__setattr__(self, "pool", PropPool(self.pool).counts)  # validates kinds and counts
+        allowed = dict(self.allowed_contacts.items() if isinstance(self.allowed_contacts, Mapping)
+                       else self.allowed_contacts)
+        for kind, bodies in allowed.items():
+            if kind not in PROP_KINDS:
+                raise ValueError(f"scene.allowed_contacts: unknown prop kind {kind!r}; expected one of {PROP_KINDS}")
+            if isinstance(bodies, str) or not all(isinstance(b, str) and b for b in bodies):
+                raise ValueError(f"scene.allowed_contacts[{kind!r}] must be a tuple of robot body names, got {bodies!r}")
+        object.__setattr__(self, "allowed_contacts", tuple((k, tuple(v)) for k, v in allowed.items()))
+
+
 @dataclass(frozen=True)
 class TrackingEnvConfig:
     """Everything that defines the task. Build variants with dataclasses.replace."""
@@ -199,6 +242,7 @@ class TrackingEnvConfig:
     reset_noise: ResetNoiseConfig = field(default_factory=ResetNoiseConfig)
     observation_noise: ObservationNoiseConfig = field(default_factory=ObservationNoiseConfig)
     domain_randomization: DomainRandomizationConfig = field(default_factory=DomainRandomizationConfig)
+    scene: SceneConfig = field(default_factory=SceneConfig)
     render_camera: str = "tracking"  # "tracking" (follows the robot) or "chest_camera" (egocentric)
     render_size: tuple[int, int] = (480, 640)  # height, width
     num_threads: int | None = None  # physics threads of the vector env; None = one per core

@@ -41,6 +41,7 @@ from zerowbc_envs.tasks.tracking.kernel import (
 from zerowbc_envs.tasks.tracking.physics import BatchedPhysics
 from zerowbc_envs.tasks.tracking.reference import REF_COLUMNS, ReferenceBank
 from zerowbc_envs.tasks.tracking.reset import NOISE_DIM, reference_state
+from zerowbc_envs.tasks.tracking.scenes import TaskScenes
 
 logger = logging.getLogger(__name__)
 
@@ -103,8 +104,14 @@ class TrackingCore:
         self.num_envs = num_envs
         self.clips = load_motions(config, motions)
         self.bank = ReferenceBank(self.clips, config.control_dt)
-        self.model = g1.build_g1_model(config.robot_mjcf)
+        # The G1, plus the prop pool when some clip names a scene (the empty-floor model otherwise).
+        self.scenes = TaskScenes(config, self.clips)
+        self.model = self.scenes.model
         self.physics = BatchedPhysics(self.model, num_envs, config.decimation, config.num_threads)
+        if self.scenes.active:
+            for i in range(num_envs):  # each sub-environment resizes its own props; made once, kept for good
+                self.physics.own_model(i)
+        self._scene_key = np.full(num_envs, -1, dtype=np.int64)  # the clip scene each model copy holds
         self.indices = self.physics.indices
         self._init_robot_constants()
         self._init_command()
@@ -135,6 +142,7 @@ class TrackingCore:
         self.termination_thresholds = np.array([t.anchor_height, t.anchor_orientation, t.end_effector_height])
         self.max_episode_steps = self.config.max_episode_steps
         self.state_index = StateIndex.from_indices(self.indices, self.model.nq, self.model.nv)
+        self.prop_contact_pairs = self.scenes.prop_contact_pairs(self.indices, self.model.nq + self.model.nv)
         self.nominal_params = dr.nominal_params(self.model)
         self._fconst = pack_float_constants(self.default_joint_pos, self.soft_joint_limits, self.term_sigmas,
                                             self.term_weights, self.termination_thresholds,
@@ -164,7 +172,8 @@ class TrackingCore:
         self._iconst = pack_int_constants(
             self.state_index, self.undesired_contact_bodies, self.foot_contact_bodies, reward_terms.INTER_IN_TRACKED,
             self.n_current, self.n_short, c.include_current, c.include_long_horizon, c.include_interaction,
-            self.config.terminations.enabled, self.max_episode_steps, self.config.rewards.clip_negative)
+            self.config.terminations.enabled, self.max_episode_steps, self.config.rewards.clip_negative,
+            self.prop_contact_pairs)
         self.output_layout = output_layout(self.policy_dim, self.critic_dim)
 
     def _init_buffers(self) -> None:
@@ -228,18 +237,26 @@ class TrackingCore:
             rng = rngs[i]
             clip, start_bin, frame = (start[0], 0, start[1]) if start is not None else self.sample_start(rng)
             self.clip[i], self.start_bin[i], self.start_frame[i], self.frame[i] = clip, start_bin, frame, frame
+            changed = False
             if cfg.domain_randomization.enabled:
                 params = dr.sample_params(rng, cfg.domain_randomization, self.model.nu)
-                model = self.physics.own_model(i)
-                dr.apply_params(model, self.model, params)
-                mujoco.mj_setConst(model, self.physics.datas[i])
+                dr.apply_params(self.physics.own_model(i), self.model, params)
+                changed = True
                 self.params[i] = params
                 self.params_vector[i] = params.vector()
                 self.push_countdown[i] = (dr.sample_push_interval(rng, cfg.domain_randomization, cfg.control_dt)
                                           if cfg.domain_randomization.pushes else -1)
+            # Props: resize only when the scene changes (or the randomization rewrote every friction).
+            if self.scenes.active and (changed or self._scene_key[i] != self.scenes.clip_key[clip]):
+                self.scenes.apply(self.physics.models[i], clip)
+                self._scene_key[i] = self.scenes.clip_key[clip]
+                changed = True
+            if changed:  # masses changed (randomization, free props): MuJoCo's derived constants follow
+                mujoco.mj_setConst(self.physics.models[i], self.physics.datas[i])
             qpos, qvel = self._reference_state(clip, frame, rng)
+            mocap = self.scenes.place(clip, qpos, qvel)
             self.ctrl[i, self.indices.actuators] = self.default_joint_pos
-            self.physics.set_state(i, qpos, qvel, self.ctrl[i])
+            self.physics.set_state(i, qpos, qvel, self.ctrl[i], mocap)
         env_ids = np.asarray(env_ids, dtype=np.int64)
         self.row_start[env_ids] = self.bank.offsets[self.clip[env_ids]]
         self.last_row[env_ids] = self.row_start[env_ids] + self.bank.lengths[self.clip[env_ids]] - 1

@@ -64,11 +64,17 @@ class G1InteractiveTrackingEnv(gym.Env):
     ``sum_i w_i * term_i * dt`` over the paper's task table (wrist/foot interaction position and
     velocity, root position, root angular velocity, reference joint position and velocity;
     world-frame interaction terms) and regularization table (action rate, joint limits, undesired
-    contacts). Raw terms are in ``info["reward_terms"]``; weights in ``config.rewards``.
+    contacts; a scene's task contacts, such as the pelvis on a seat or the forearms on a box, are not
+    undesired: ``config.scene.allowed_contacts``). Raw terms are in ``info["reward_terms"]``;
+    weights in ``config.rewards``.
 
     ## Starting State
     A clip and start frame drawn from the sampling weights (uniform by default; see
-    :meth:`set_sampling_weights`), the robot placed on the reference with small noise.
+    :meth:`set_sampling_weights`), the robot placed on the reference with small noise. When the
+    clip names a scene (``MotionClip.scene``), its props stand where the scene puts them (static
+    ones fixed, boxes and balls free bodies at rest); the model holds a fixed pool of props sized
+    from the motion library (``config.scene``), and props a clip does not use are parked far away
+    (:mod:`zerowbc_envs.tasks.tracking.scenes`). Clips without scenes track on the empty floor.
 
     ## Episode End
     Terminated when the pelvis height error exceeds 0.25 m, the pelvis tilt differs by more than
@@ -83,7 +89,7 @@ class G1InteractiveTrackingEnv(gym.Env):
     starts a chosen clip.
 
     ## Version History
-    v0: initial release.
+    v0: initial release; clips' scenes put props into the physics (the empty-floor task is unchanged).
     """
 
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 50}

@@ -94,8 +94,8 @@ def _metrics(body_pos, joint_pos, joint_vel, body_vel, ref, inter, out) -> None:
 # ---------------------------------------------------------------- packed constants
 # Integer header of the packed constants (positions in ``iconst``).
 H_N_CONTACT, H_N_UNDESIRED, H_N_CURRENT, H_N_SHORT, H_INC_CURRENT, H_INC_LONG, H_INC_INTER, H_TERMINATE, \
-    H_MAX_STEPS, H_CLIP_NEGATIVE = range(10)
-N_HEADER = 10
+    H_MAX_STEPS, H_CLIP_NEGATIVE, H_N_PROP_CONTACT = range(11)
+N_HEADER = 11
 # Output columns after policy and critic: terms, metrics, reward, then flags as 0/1.
 FLAG_NAMES: tuple[str, ...] = ("terminated", "truncated", "clip_end", "time_limit") + term.FAILURE_NAMES
 N_F_DEFAULT, N_F_SOFT, N_F_SIGMA, N_F_WEIGHT = N_J, 2 * N_J, N_TERMS, N_TERMS
@@ -104,12 +104,16 @@ N_F_DEFAULT, N_F_SOFT, N_F_SIGMA, N_F_WEIGHT = N_J, 2 * N_J, N_TERMS, N_TERMS
 def pack_int_constants(index: StateIndex, undesired: np.ndarray, feet: np.ndarray, inter: np.ndarray,
                        n_current: int, n_short: int, include_current: bool, include_long: bool,
                        include_interaction: bool, terminations_enabled: bool, max_steps: int,
-                       clip_negative: bool = False) -> np.ndarray:
+                       clip_negative: bool = False, prop_contacts: np.ndarray | None = None) -> np.ndarray:
+    """``prop_contacts`` (P, 2): (contact-body row, state column) of each robot-prop force sensor whose
+    force is part of the task and is taken out of that body's net force before the undesired-contacts test."""
+    prop_contacts = np.zeros((0, 2), dtype=np.int64) if prop_contacts is None else prop_contacts
     header = [len(index.contact_force), len(undesired), n_current, n_short, include_current, include_long,
-              include_interaction, terminations_enabled, max_steps, clip_negative]
+              include_interaction, terminations_enabled, max_steps, clip_negative, len(prop_contacts)]
     parts = [np.array(header), index.root_qpos, index.root_qvel, index.joint_qpos, index.joint_qvel,
              index.body_pos.reshape(-1), index.body_quat.reshape(-1), index.body_linvel.reshape(-1),
-             index.body_angvel.reshape(-1), index.contact_force.reshape(-1), undesired, feet, inter]
+             index.body_angvel.reshape(-1), index.contact_force.reshape(-1), undesired, feet, inter,
+             prop_contacts.reshape(-1)]
     return np.concatenate([np.asarray(p, dtype=np.int64).reshape(-1) for p in parts])
 
 
@@ -176,6 +180,7 @@ def evaluate_range(lo, hi, state, table, cursor, offsets, action, prev_action, p
     include_interaction, terminate = iconst[H_INC_INTER] != 0, iconst[H_TERMINATE] != 0
     max_steps = iconst[H_MAX_STEPS]
     clip_negative = iconst[H_CLIP_NEGATIVE] != 0
+    n_prop_contact = iconst[H_N_PROP_CONTACT]
     o = N_HEADER
     i_root_qpos = iconst[o:o + 7]
     o += 7
@@ -200,6 +205,8 @@ def evaluate_range(lo, hi, state, table, cursor, offsets, action, prev_action, p
     feet = iconst[o:o + 2]
     o += 2
     inter = iconst[o:o + 5]
+    o += 5
+    prop_contacts = iconst[o:o + 2 * n_prop_contact].reshape(n_prop_contact, 2)
     f = 0
     default_joint_pos = fconst[f:f + N_J]
     f += N_J
@@ -231,6 +238,7 @@ def evaluate_range(lo, hi, state, table, cursor, offsets, action, prev_action, p
     body_vel = np.empty((N_B, 3))
     body_ang = np.empty((N_B, 3))
     contact = np.empty((n_contact, 3))
+    contact_other = np.empty((n_contact, 3))  # net force less the task's prop contacts
     ang_w = np.empty(3)
     lin_b = np.empty(3)
     anchor_rel = np.empty(18 * N_B)  # robot pos (3N), robot ori (6N), reference pos (3N), reference ori (6N)
@@ -295,7 +303,11 @@ def evaluate_range(lo, hi, state, table, cursor, offsets, action, prev_action, p
             terms[8:14] = 0.0
         terms[14] = rew.action_rate(action[b], prev_action[b])
         terms[15] = rew.joint_limit(joint_pos, soft_limits)
-        terms[16] = rew.undesired_contacts(contact, undesired, contact_threshold)
+        if n_prop_contact > 0:
+            rew.remove_prop_contacts(contact, s, prop_contacts, contact_other)
+            terms[16] = rew.undesired_contacts(contact_other, undesired, contact_threshold)
+        else:
+            terms[16] = rew.undesired_contacts(contact, undesired, contact_threshold)
         reward = 0.0
         for t in range(N_TERMS):
             reward += weights[t] * terms[t]

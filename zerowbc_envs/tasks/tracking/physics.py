@@ -51,13 +51,20 @@ class BatchedPhysics:
             self.models[env] = copy.copy(self.base_model)  # MjModel's copy is a deep copy
         return self.models[env]
 
-    def set_state(self, env: int, qpos: np.ndarray, qvel: np.ndarray, ctrl: np.ndarray) -> None:
-        """Place environment ``env`` in a state and complete a forward pass (the post-step1 invariant)."""
+    def set_state(self, env: int, qpos: np.ndarray, qvel: np.ndarray, ctrl: np.ndarray,
+                  mocap: tuple[np.ndarray, np.ndarray] | None = None) -> None:
+        """Place environment ``env`` in a state and complete a forward pass (the post-step1 invariant).
+
+        ``mocap`` = (positions (nmocap, 3), quaternions (nmocap, 4)) of the mocap bodies (static props);
+        None keeps the model's defaults.
+        """
         model, data = self.models[env], self.datas[env]
         mujoco.mj_resetData(model, data)
         data.qpos[:] = qpos
         data.qvel[:] = qvel
         data.ctrl[:] = ctrl
+        if mocap is not None:
+            data.mocap_pos[:], data.mocap_quat[:] = mocap
         mujoco.mj_forward(model, data)
         self._gather(env)
 

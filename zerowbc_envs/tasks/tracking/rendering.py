@@ -35,9 +35,22 @@ class OffscreenRenderer:
                 f"offscreen rendering failed ({error}); on a machine without a display set MUJOCO_GL=egl "
                 f"(or MUJOCO_GL=osmesa) before importing mujoco (current: {os.environ.get('MUJOCO_GL')!r})"
             ) from error
+        self._option = mujoco.MjvOption()
 
-    def render(self, data: mujoco.MjData, camera: str, markers: np.ndarray | None = None) -> np.ndarray:
-        self._renderer.update_scene(data, camera=camera)
+    def render(self, data: mujoco.MjData, camera: str, markers: np.ndarray | None = None,
+               model: mujoco.MjModel | None = None) -> np.ndarray:
+        """``model``: the model of ``data`` when it is not the renderer's (a sub-environment's own copy
+        with resized props); it must share the renderer model's assets."""
+        if model is None:
+            self._renderer.update_scene(data, camera=camera)
+        else:
+            cam = mujoco.MjvCamera()
+            cam.type = mujoco.mjtCamera.mjCAMERA_FIXED
+            cam.fixedcamid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, camera)
+            if cam.fixedcamid < 0:
+                raise ValueError(f"the model has no camera {camera!r}")
+            mujoco.mjv_updateScene(model, data, self._option, None, cam, mujoco.mjtCatBit.mjCAT_ALL,
+                                   self._renderer.scene)
         if markers is not None:
             _add_markers(self._renderer.scene, markers)
         return self._renderer.render().copy()

@@ -142,6 +142,18 @@ def undesired_contacts(contact_force: np.ndarray, bodies: np.ndarray, threshold:
     return count
 
 
+@jr.jit
+def remove_prop_contacts(contact_force: np.ndarray, state: np.ndarray, pairs: np.ndarray, out: np.ndarray) -> None:
+    """``out`` = net contact forces (N, 3) less the task's robot-prop forces, read from ``state`` at
+    ``pairs[k] = (body row, column)``. Both are world-frame forces on the robot body, so the
+    difference is the force from everything else (the floor, other props, the robot itself)."""
+    out[:] = contact_force
+    for k in range(pairs.shape[0]):
+        row, col = pairs[k, 0], pairs[k, 1]
+        for i in range(3):
+            out[row, i] -= state[col + i]
+
+
 def soft_limits(limits: np.ndarray, factor: float) -> np.ndarray:
     """Shrink (J, 2) ranges about their centres by ``factor``."""
     centre = limits.mean(axis=1, keepdims=True)

@@ -163,7 +163,7 @@ class G1InteractiveTrackingVectorEnv(VectorEnv):
             height, width = self.config.render_size
             self._renderer = OffscreenRenderer(core.physics.models[0], height, width)
         markers = core.bank.frames(core.bank.global_index(core.clip, core.frame)).inter_pos_w
-        return tuple(self._renderer.render(data, self.config.render_camera, markers[i])
+        return tuple(self._renderer.render(data, self.config.render_camera, markers[i], core.physics.models[i])
                      for i, data in enumerate(core.physics.datas))
 
     def close_extras(self, **kwargs):
