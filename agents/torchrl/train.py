@@ -34,6 +34,7 @@ from agents.torchrl.checkpoint_io import load_checkpoint, save_checkpoint
 from agents.torchrl.models import Actor, ActorLayout, Critic, ModelConfig
 from zerowbc_envs.curriculum.sampler import CurriculumConfig, CurriculumSampler
 from zerowbc_envs.tasks.tracking.config import (
+    MAX_RESET_NOISE_SCALE,
     DomainRandomizationConfig,
     ObservationNoiseConfig,
     ResetNoiseConfig,
@@ -49,7 +50,6 @@ POLICY_NAME = "policy.pt"  # the actor alone (no optimizer, critic or history): 
 POLICY_KEYS = ("format", "iteration", "actor", "config", "structure")
 CHECKPOINT_FORMAT = "zerowbc.tracker"
 HISTORY_NAME = "history.json"
-MAX_RESET_NOISE_SCALE = 10.0  # beyond this the reference-state noise throws robots off their feet
 
 
 class TrainingInterrupted(Exception):

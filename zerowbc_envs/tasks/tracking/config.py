@@ -8,6 +8,7 @@ The reward table *is* the config (mjlab style): each term maps to a :class:`Rewa
 from __future__ import annotations
 
 import dataclasses
+import math
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field
 
@@ -137,12 +138,41 @@ class CommandConfig:
         return self.current + self.short_horizon + self.long_horizon
 
 
+def _check_numbers(owner: object, rule: str, *names: str) -> None:
+    """Every number of the fields ``names`` (scalars or tuples) finite and ``rule``: "> 0", ">= 0" or "any"."""
+    for name in names:
+        value = getattr(owner, name)
+        values = value if isinstance(value, tuple) else (value,)
+        for v in values:
+            if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v) \
+                    or (rule == "> 0" and v <= 0) or (rule == ">= 0" and v < 0):
+                raise ValueError(f"{type(owner).__name__}.{name} must be {'finite' if rule == 'any' else rule} "
+                                 f"numbers, got {value!r}")
+
+
+def _check_range(owner: object, *names: str, low: float = -math.inf) -> None:
+    """(lo, hi) fields: lo <= hi and lo >= ``low``."""
+    for name in names:
+        lo, hi = getattr(owner, name)
+        if not lo <= hi or lo < low:
+            raise ValueError(f"{type(owner).__name__}.{name} must be (low, high) with {low:g} <= low <= high, "
+                             f"got {(lo, hi)}")
+
+
+MAX_RESET_NOISE_SCALE = 10.0
+# The torso link weighs about 7.8 kg: removing more than this would leave it massless or negative.
+MAX_TORSO_MASS_REMOVED = 5.0
+
+
 @dataclass(frozen=True)
 class TerminationConfig:
     anchor_height: float = 0.25  # |z_pelvis - z_ref| [m]
     anchor_orientation: float = 0.8  # |projected gravity z - reference| (dimensionless)
     end_effector_height: float = 0.25  # any wrist or ankle |z - z_ref| [m]
     enabled: bool = True
+
+    def __post_init__(self) -> None:
+        _check_numbers(self, "> 0", "anchor_height", "anchor_orientation", "end_effector_height")
 
 
 @dataclass(frozen=True)
@@ -157,6 +187,14 @@ class ResetNoiseConfig:
     joint_limit_fraction: float = 0.9  # noisy joints are clipped to this fraction of their range
     scale: float = 1.0  # multiplies every range; 0 starts exactly on the reference
 
+    def __post_init__(self) -> None:
+        _check_numbers(self, ">= 0", "root_pos", "root_rpy", "root_lin_vel", "root_ang_vel", "joint_pos", "scale")
+        if not 0 < self.joint_limit_fraction <= 1:
+            raise ValueError(f"ResetNoiseConfig.joint_limit_fraction must be in (0, 1], got {self.joint_limit_fraction}")
+        if self.scale > MAX_RESET_NOISE_SCALE:
+            raise ValueError(f"ResetNoiseConfig.scale must be at most {MAX_RESET_NOISE_SCALE} (the ranges are "
+                             f"already the field's), got {self.scale}")
+
 
 @dataclass(frozen=True)
 class ObservationNoiseConfig:
@@ -167,6 +205,9 @@ class ObservationNoiseConfig:
     base_ang_vel: float = 0.2
     joint_pos: float = 0.01
     joint_vel: float = 0.5
+
+    def __post_init__(self) -> None:
+        _check_numbers(self, ">= 0", "anchor_ori", "base_ang_vel", "joint_pos", "joint_vel")
 
 
 @dataclass(frozen=True)
@@ -181,6 +222,13 @@ class DomainRandomizationConfig:
     push_lin_vel: tuple[float, float, float] = (0.5, 0.5, 0.2)
     push_ang_vel: tuple[float, float, float] = (0.52, 0.52, 0.78)
     pushes: bool = True
+
+    def __post_init__(self) -> None:
+        _check_numbers(self, "> 0", "friction", "kp_scale", "kd_scale", "push_interval_s")
+        _check_numbers(self, "any", "torso_added_mass")
+        _check_numbers(self, ">= 0", "torso_com_offset", "push_lin_vel", "push_ang_vel")
+        _check_range(self, "friction", "kp_scale", "kd_scale", "push_interval_s", low=0.0)
+        _check_range(self, "torso_added_mass", low=-MAX_TORSO_MASS_REMOVED)
 
 
 # Robot bodies whose contact with a prop of a kind is the task, not an undesired contact: sitting on
@@ -254,6 +302,17 @@ class TrackingEnvConfig:
             raise ValueError(f"episode_length_s must be positive, got {self.episode_length_s}")
         if self.render_camera not in ("tracking", "chest_camera"):
             raise ValueError(f"render_camera must be 'tracking' or 'chest_camera', got {self.render_camera!r}")
+        height, width = self.render_size
+        if not all(isinstance(v, int) and not isinstance(v, bool) and 16 <= v <= 4096 for v in (height, width)):
+            raise ValueError(f"render_size must be (height, width) in pixels, 16-4096 each, got {self.render_size}")
+        if self.num_threads is not None and self.num_threads < 1:
+            raise ValueError(f"num_threads must be >= 1 or None, got {self.num_threads}")
+        if self.min_remaining_frames < 1:
+            raise ValueError(f"min_remaining_frames must be >= 1, got {self.min_remaining_frames}")
+        if self.action_clip is not None and not (math.isfinite(self.action_clip) and self.action_clip > 0):
+            raise ValueError(f"action_clip must be a positive number or None, got {self.action_clip}")
+        if not math.isfinite(self.episode_length_s):
+            raise ValueError(f"episode_length_s must be finite, got {self.episode_length_s}")
 
     @property
     def physics_dt(self) -> float:

@@ -44,6 +44,7 @@ from zerowbc_envs.tasks.tracking.reset import NOISE_DIM, reference_state
 from zerowbc_envs.tasks.tracking.scenes import TaskScenes
 
 logger = logging.getLogger(__name__)
+_UNSTABLE_FLAG = FLAG_NAMES.index("physics_unstable")
 
 FOOT_CONTACT_BODIES = g1.FOOT_BODIES
 # Below this batch size waking numba's worker threads costs more than it saves.
@@ -94,6 +95,14 @@ def load_motions(config: TrackingEnvConfig, motions=None) -> list[MotionClip]:
         motions = motions.clips
     fps = 1.0 / config.control_dt
     return [clip if abs(clip.fps - fps) < 1e-9 else resample(clip, fps) for clip in motions]
+
+
+def termination_names(result: StepResult) -> np.ndarray:
+    """(B,) str: why each episode ended (the first failure, else the time-out), "" while it runs."""
+    names = np.full(len(result.terminated), "", dtype=object)
+    for name, flags in reversed([*result.failures.items(), *result.time_outs.items()]):
+        names[flags] = name
+    return names.astype(str)
 
 
 class TrackingCore:
@@ -319,6 +328,12 @@ class TrackingCore:
     def _result(self, obs: np.ndarray, out: np.ndarray, rngs) -> StepResult:
         layout = self.output_layout
         flags = out[:, layout["flags"]]
+        # A diverged simulation ends the episode as a failure, whatever the kernel saw after MuJoCo's reset.
+        unstable = self.physics.unstable
+        flags[:, _UNSTABLE_FLAG] = unstable
+        if unstable.any():
+            flags[unstable, 0], flags[unstable, 1] = 1.0, 0.0
+            logger.warning("physics unstable in environments %s: episode terminated", np.flatnonzero(unstable).tolist())
         return StepResult(
             self._observation(obs, rngs), out[:, layout["reward"].start], flags[:, 0] > 0, flags[:, 1] > 0,
             out[:, layout["terms"]], out[:, layout["metrics"]], flags, self.active_term_columns)

@@ -8,11 +8,13 @@ import gymnasium as gym
 import numpy as np
 
 from zerowbc_envs.tasks.tracking.config import TrackingEnvConfig
-from zerowbc_envs.tasks.tracking.core import StepResult, TrackingCore
+from zerowbc_envs.tasks.tracking.core import StepResult, TrackingCore, termination_names
 from zerowbc_envs.tasks.tracking.kernel import FLAG_NAMES, METRIC_COLUMNS
 from zerowbc_envs.tasks.tracking.observations import TARGET_LAYOUT
 from zerowbc_envs.tasks.tracking.rendering import HumanViewer, OffscreenRenderer
 from zerowbc_envs.tasks.tracking.rewards import INTER_IN_TRACKED
+
+RESET_OPTIONS: tuple[str, ...] = ("clip", "start_frame")
 
 
 def observation_space(core: TrackingCore) -> gym.spaces.Dict:
@@ -105,24 +107,30 @@ class G1InteractiveTrackingEnv(gym.Env):
         self.observation_structure = observation_structure(self.core)
         self._offscreen: OffscreenRenderer | None = None
         self._viewer: HumanViewer | None = None
+        self._needs_reset = True
 
     # ------------------------------------------------------------------ gymnasium API
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
         core = self.core
-        start = self._forced_start(options) if options and ("clip" in options or "start_frame" in options) else None
+        start = self._forced_start(options) if options else None
         core.reset_envs(np.array([0]), [self.np_random], start)
+        self._needs_reset = False
         obs = core.observe(rngs=[self.np_random])
         return self._single(obs), {"clip": int(core.clip[0]), "clip_name": core.bank.names[core.clip[0]],
                                    "frame": int(core.frame[0])}
 
     def step(self, action):
+        if self._needs_reset:
+            raise gym.error.ResetNeeded("the episode has ended (terminated or truncated); call reset() before step()")
         core = self.core
         result = core.step(np.asarray(action, dtype=np.float64).reshape(1, -1), rngs=[self.np_random])
         terminated, truncated = bool(result.terminated[0]), bool(result.truncated[0])
         info = step_info(core, result, 0)
         if terminated or truncated:
+            self._needs_reset = True
             info["motion_episode"] = core.episode_summary(0, success=not terminated)
+            info["motion_episode"]["termination"] = str(termination_names(result)[0])
         if self.render_mode == "human":
             self.render()
         return self._single(result.observation), float(result.reward[0]), terminated, truncated, info
@@ -174,16 +182,28 @@ class G1InteractiveTrackingEnv(gym.Env):
     def interaction_body_indices(self) -> np.ndarray:
         return INTER_IN_TRACKED
 
-    def _forced_start(self, options: dict) -> tuple[int, int]:
+    def _forced_start(self, options: dict) -> tuple[int, int] | None:
+        if not isinstance(options, dict):
+            raise TypeError(f"reset options must be a dict, got {type(options).__name__}")
+        unknown = sorted(set(options) - set(RESET_OPTIONS))
+        if unknown:
+            raise ValueError(f"unknown reset options {unknown}; known: {list(RESET_OPTIONS)}")
+        if not options:
+            return None
         core = self.core
         clip = options.get("clip", 0)
+        start = options.get("start_frame", 0)
+        if isinstance(clip, bool) or not isinstance(clip, str | int | np.integer):
+            raise TypeError(f"reset option 'clip' must be a clip name or an index, got {clip!r}")
+        if isinstance(start, bool) or not isinstance(start, int | np.integer):
+            raise TypeError(f"reset option 'start_frame' must be a frame index (int), got {start!r}")
         if isinstance(clip, str):
             if clip not in core.bank.names:
                 raise ValueError(f"unknown clip {clip!r}; available: {list(core.bank.names)}")
             clip = core.bank.names.index(clip)
         if not 0 <= int(clip) < core.bank.num_clips:
             raise ValueError(f"clip index {clip} out of range [0, {core.bank.num_clips})")
-        start = int(options.get("start_frame", 0))
+        clip, start = int(clip), int(start)
         if not 0 <= start < core.bank.lengths[clip]:
             raise ValueError(f"start_frame {start} outside clip {core.bank.names[clip]!r} "
                              f"(0..{core.bank.lengths[clip] - 1})")

@@ -24,6 +24,10 @@ import numpy as np
 
 from zerowbc_envs.robots.g1 import G1Indices
 
+# MuJoCo's bad-state warnings: each means it reset the data of a diverging simulation.
+_BAD_STATE = np.array([int(w) for w in (mujoco.mjtWarning.mjWARN_BADQPOS, mujoco.mjtWarning.mjWARN_BADQVEL,
+                                        mujoco.mjtWarning.mjWARN_BADQACC)])
+
 
 class BatchedPhysics:
     """B environments of one compiled G1 model, optionally with per-environment model copies."""
@@ -35,6 +39,8 @@ class BatchedPhysics:
         self.models = [model] * num_envs
         self.datas = [mujoco.MjData(model) for _ in range(num_envs)]
         self.indices = G1Indices.from_model(model)
+        # Set when a step left an environment's physics unusable; cleared by set_state.
+        self.unstable = np.zeros(num_envs, dtype=bool)
         # One row per environment: [qpos | qvel | sensordata]; the named arrays are views of it.
         self.buffer = np.zeros((num_envs, model.nq + model.nv + model.nsensordata))
         self.qpos = self.buffer[:, :model.nq]
@@ -59,7 +65,8 @@ class BatchedPhysics:
         None keeps the model's defaults.
         """
         model, data = self.models[env], self.datas[env]
-        mujoco.mj_resetData(model, data)
+        mujoco.mj_resetData(model, data)  # also zeroes the warning counters
+        self.unstable[env] = False
         data.qpos[:] = qpos
         data.qvel[:] = qvel
         data.ctrl[:] = ctrl
@@ -106,6 +113,11 @@ class BatchedPhysics:
             if substeps:
                 mujoco.mj_step(model, data, substeps)
             mujoco.mj_step1(model, data)
+            # mj_step and mj_step1 reset the data of a diverging simulation (NaN or huge qpos, qvel or qacc)
+            # and carry on from qpos0: a robot standing there again must not count as tracking.
+            if data.warning[_BAD_STATE[0]].number or data.warning[_BAD_STATE[1]].number \
+                    or data.warning[_BAD_STATE[2]].number:
+                self.unstable[i] = True
             self._gather(i)
 
     def _gather(self, i: int) -> None:

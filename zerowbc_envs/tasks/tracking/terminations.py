@@ -12,7 +12,10 @@ from zerowbc_envs.robots.g1 import TRACKED_BODIES
 from zerowbc_envs.tasks.tracking.reference import REF_COLUMNS
 from zerowbc_envs.utils import jit_rotations as jr
 
-FAILURE_NAMES: tuple[str, ...] = ("anchor_height", "anchor_orientation", "end_effector_height")
+# The first three are evaluated by the step kernel; physics_unstable by BatchedPhysics (MuJoCo reported
+# a bad state and reset its data, or the state is not finite), so it comes last.
+FAILURE_NAMES: tuple[str, ...] = ("anchor_height", "anchor_orientation", "end_effector_height", "physics_unstable")
+KERNEL_FAILURES = 3
 TIME_OUT_NAMES: tuple[str, ...] = ("clip_end", "time_limit")
 
 ANCHOR = TRACKED_BODIES.index("pelvis")

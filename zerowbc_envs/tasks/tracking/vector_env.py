@@ -21,7 +21,7 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from zerowbc_envs.tasks.tracking.config import TrackingEnvConfig
-from zerowbc_envs.tasks.tracking.core import StepResult, TrackingCore
+from zerowbc_envs.tasks.tracking.core import StepResult, TrackingCore, termination_names
 from zerowbc_envs.tasks.tracking.env import action_space, observation_space, observation_structure
 from zerowbc_envs.tasks.tracking.rendering import OffscreenRenderer
 from zerowbc_envs.tasks.tracking.rewards import KERNEL_TERMS
@@ -122,6 +122,7 @@ class G1InteractiveTrackingVectorEnv(VectorEnv):
             episode = {
                 "clip": core.clip.copy(), "start_bin": core.start_bin.copy(), "start_frame": core.start_frame.copy(),
                 "length": core.step_count.copy(), "success": ~terminated, **{k: v.copy() for k, v in means.items()},
+                "termination": termination_names(result),
             }
             info["motion_episode"], info["_motion_episode"] = _masked(episode, done), done
             self._episode_log.append({key: value[done] for key, value in episode.items()})
