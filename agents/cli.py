@@ -133,6 +133,8 @@ def build_parser() -> argparse.ArgumentParser:
     train.add_argument("--out-dir", dest="out_dir", help="run folder (checkpoint.pt, history.json, tensorboard/)")
     train.add_argument("--variant", choices=["ours", "wo_curr", "wo_as", "wo_fc", "wo_interact", "general"])
     train.add_argument("--motions", help="'builtin', a motion file or a folder")
+    train.add_argument("--strict", dest="strict_motions", action="store_true", default=None,
+                       help="fail on any unreadable motion file of --motions (default: list them and go on)")
     for name, kind in (("iterations", int), ("num_envs", int), ("steps_per_env", int), ("epochs", int),
                        ("minibatches", int), ("learning_rate", float), ("entropy", float), ("seed", int),
                        ("checkpoint_every", int), ("torch_threads", int),

@@ -96,15 +96,18 @@ def positive_float(text: str) -> float:
 
 
 def load_library(source: str | os.PathLike | None, joint_order: str | None = None,
-                 csv_quat_order: str = "xyzw") -> MotionLibrary:
-    """The built-in clips (``None``), every motion file of a folder, or one motion file."""
+                 csv_quat_order: str = "xyzw", strict: bool = False) -> MotionLibrary:
+    """The built-in clips (``None``), every motion file of a folder, or one motion file.
+
+    In a folder, unreadable files are listed in a warning and left out unless ``strict``.
+    """
     if source is None:
         return MotionLibrary.builtin()
     path = Path(source)
     read = {"joint_order": joint_order, "csv_quat_order": csv_quat_order}
     try:
         if path.is_dir():
-            return MotionLibrary.from_folder(path, **read)
+            return MotionLibrary.from_folder(path, skip_invalid=not strict, **read)
         if path.is_file():
             return MotionLibrary([load_motion(path, **read)])
     except (MotionFormatError, ValueError, OSError) as error:
@@ -376,7 +379,7 @@ def summary_table(rows: Sequence[dict[str, Any]]) -> str:
 
 
 def cmd_demo(args: argparse.Namespace) -> int:
-    library = load_library(args.motions, args.joint_order, args.csv_quat)
+    library = load_library(args.motions, args.joint_order, args.csv_quat, args.strict)
     clips = select_clips(library, args.clip, args.all)
     policy = load_policy(args.policy)
     out = writable_folder(args.out)
@@ -420,7 +423,7 @@ def cmd_motions(args: argparse.Namespace) -> int:
         folder = writable_folder(args.export)
         paths = save_builtin_library(folder)
         logger.info("wrote %d clips to %s", len(paths), folder)
-    library = load_library(args.folder, args.joint_order, args.csv_quat)
+    library = load_library(args.folder, args.joint_order, args.csv_quat, args.strict)
     head = ["clip", "frames", "seconds", "difficulty", "text"]
     rows = [motion_row(clip) for clip in library]
     widths = [max(len(r[i]) for r in [head, *rows]) for i in range(len(head) - 1)]
@@ -435,7 +438,7 @@ def cmd_render_camera(args: argparse.Namespace) -> int:
     out = Path(args.out)
     if out.suffix.lower() != ".png":
         raise CLIError(f"--out must name a .png file, got {out}")
-    library = load_library(args.motions, args.joint_order, args.csv_quat)
+    library = load_library(args.motions, args.joint_order, args.csv_quat, args.strict)
     (clip,) = select_clips(library, args.clip, every=False)
     writable_folder(out.parent)
     env = make_env(library, args.size, 1.0)
@@ -456,6 +459,8 @@ def _add_read_flags(parser: argparse.ArgumentParser) -> None:
                         help="joint order of .npz files with neither joint names nor body positions")
     parser.add_argument("--csv-quat", dest="csv_quat", choices=CSV_QUAT_ORDERS, default="xyzw",
                         help="root quaternion order of Unitree CSV files (default: xyzw)")
+    parser.add_argument("--strict", action="store_true",
+                        help="fail on any unreadable motion file of a folder (default: list them and go on)")
 
 
 def build_parser() -> argparse.ArgumentParser:

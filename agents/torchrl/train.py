@@ -67,6 +67,7 @@ class TrainConfig:
 
     variant: str = "ours"  # ours | wo_curr | wo_as | wo_fc | wo_interact | general
     motions: str = "builtin"  # "builtin", a motion file or a folder
+    strict_motions: bool = False  # an unreadable file of the motion folder is an error (else listed, left out)
     num_envs: int = 64
     steps_per_env: int = 24  # rollout length per iteration
     iterations: int = 1000
@@ -133,7 +134,7 @@ class TrainConfig:
 
     def env_config(self) -> TrackingEnvConfig:
         base = TrackingEnvConfig(
-            motions=self.motions,
+            motions=self.motions, strict_motions=self.strict_motions,
             domain_randomization=DomainRandomizationConfig(enabled=self.domain_randomization),
             observation_noise=ObservationNoiseConfig(enabled=self.observation_noise),
             reset_noise=ResetNoiseConfig(scale=self.reset_noise_scale),

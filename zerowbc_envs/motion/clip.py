@@ -49,8 +49,14 @@ import numpy as np
 from zerowbc_envs.robots.g1 import INTERACTION_KEYS, JOINT_NAMES
 from zerowbc_envs.scene.layout import SceneSpec
 from zerowbc_envs.utils.atomic import atomic_write
+from zerowbc_envs.utils.npz import NpzSizeError, load_npz
 
 FORMAT_VERSION = 1
+# Frame rates a motion can have (Hz), and the longest clip (s): outside them a file is wrong, and
+# resampling to the control rate would allocate without bound (a 0.001 fps clip of 271 frames
+# lasts 75 hours).
+FPS_RANGE: tuple[float, float] = (1.0, 1000.0)
+MAX_DURATION_S = 3600.0
 N_JOINTS = len(JOINT_NAMES)
 N_INTER = len(INTERACTION_KEYS)
 G_INTER_DIM = 2 * 3 * N_INTER + 3
@@ -141,8 +147,12 @@ class MotionClip:
             "body_lin_vel_w": (t, b, 3), "body_ang_vel_w": (t, b, 3),
             "g_inter": (t, G_INTER_DIM),
         }
-        if not np.isfinite(self.fps) or self.fps <= 0:
-            raise MotionFormatError(f"{where}: field 'fps' must be a positive number, got {self.fps}")
+        if not FPS_RANGE[0] <= self.fps <= FPS_RANGE[1]:
+            raise MotionFormatError(f"{where}: field 'fps' must be a frame rate of {FPS_RANGE[0]:g}-{FPS_RANGE[1]:g} "
+                                    f"Hz, got {self.fps}")
+        if t > 1 and (t - 1) / self.fps > MAX_DURATION_S:
+            raise MotionFormatError(f"{where}: the clip lasts {(t - 1) / self.fps:.0f} s, more than "
+                                    f"{MAX_DURATION_S:.0f} s (cut it into shorter clips)")
         if t < 2:
             raise MotionFormatError(f"{where}: a clip needs at least 2 frames, 'joint_pos' has shape {self.joint_pos.shape}")
         if self.joint_names != JOINT_NAMES:
@@ -203,10 +213,11 @@ class MotionClip:
         if not path.is_file():
             raise FileNotFoundError(f"motion file not found: {path}")
         try:
-            with np.load(path, allow_pickle=False) as data:
-                arrays = {key: data[key] for key in data.files}
+            arrays = load_npz(path)
+        except NpzSizeError as error:
+            raise MotionFormatError(f"{path}: {error}") from None
         except (OSError, ValueError) as error:
-            raise MotionFormatError(f"{path}: not a readable .npz motion file ({error})") from error
+            raise MotionFormatError(f"{path}: not a readable .npz motion file ({error})") from None
         version = int(arrays.get("format_version", -1))
         if version != FORMAT_VERSION:
             raise MotionFormatError(

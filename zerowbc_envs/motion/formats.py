@@ -44,7 +44,7 @@ from typing import Any
 import mujoco
 import numpy as np
 
-from zerowbc_envs.motion.clip import N_JOINTS, MotionClip, MotionFormatError, reorder_joints
+from zerowbc_envs.motion.clip import FPS_RANGE, N_JOINTS, MotionClip, MotionFormatError, reorder_joints
 from zerowbc_envs.motion.joint_order import (
     BODY_ORDERS,
     JOINT_ORDERS,
@@ -65,6 +65,7 @@ from zerowbc_envs.robots.g1 import ROOT_BODY
 from zerowbc_envs.robots.g1_data import JOINT_NAMES, LEGACY_JOINT_NAMES
 from zerowbc_envs.utils.arrays import checked_array
 from zerowbc_envs.utils.atomic import atomic_write
+from zerowbc_envs.utils.npz import NpzSizeError, load_npz
 from zerowbc_envs.utils.rotations import quat_rotate_inverse, quat_wxyz_to_xyzw, quat_xyzw_to_wxyz
 
 SUPPORTED_SUFFIXES: tuple[str, ...] = (".npz", ".csv", ".pkl", ".pickle")
@@ -82,6 +83,10 @@ _CSV_JOINTS = slice(7, 7 + N_JOINTS)
 _CSV_LAYOUT = "root xyz, root quaternion xyzw, 29 joint angles"
 _BEYONDMIMIC_REQUIRED = ("fps", "joint_pos")
 _GMR_REQUIRED = ("fps", "root_pos", "root_rot", "dof_pos")
+# A GMR motion is a few arrays: bounds that no real file reaches and a hostile one cannot pass.
+GMR_MAX_BYTES = 1 << 30
+GMR_MAX_NUMBERS = 200_000_000
+GMR_MAX_DEPTH = 8
 
 
 # ---------------------------------------------------------------------------- checks
@@ -105,8 +110,8 @@ def _fps(value: Any, path: Path, key: str = "fps") -> float:
     if array.size != 1 or not np.issubdtype(array.dtype, np.number):
         raise _fail(path, f"field {key!r} must be one number (shape () or (1,)), got {np.asarray(value)!r}")
     fps = float(array[0])
-    if not np.isfinite(fps) or fps <= 0:
-        raise _fail(path, f"field {key!r} must be a positive frame rate, got {fps}")
+    if not FPS_RANGE[0] <= fps <= FPS_RANGE[1]:
+        raise _fail(path, f"field {key!r} must be a frame rate of {FPS_RANGE[0]:g}-{FPS_RANGE[1]:g} Hz, got {fps}")
     return fps
 
 
@@ -131,11 +136,9 @@ def _build(path: Path, fmt: str, fps: float, joint_pos: np.ndarray, root_pos: np
 # ---------------------------------------------------------------------------- io helpers
 def _read_npz(path: Path) -> dict[str, np.ndarray]:
     try:
-        data = np.load(path, allow_pickle=False)
-        if not isinstance(data, np.lib.npyio.NpzFile):
-            raise ValueError("a single .npy array, not an .npz archive of named arrays")
-        with data:
-            return {key: data[key] for key in data.files}
+        return load_npz(path)
+    except NpzSizeError as error:
+        raise _fail(path, str(error)) from None
     except (OSError, ValueError, EOFError, zipfile.BadZipFile) as error:
         raise _fail(path, f"not a readable .npz motion file ({error})") from None
 
@@ -381,9 +384,41 @@ class _ArrayUnpickler(pickle.Unpickler):
         return super().find_class(module, name)
 
 
+def _implied_size(obj: Any, limit: int, depth: int = 0, seen: dict[int, int] | None = None) -> int:
+    """Numbers that ``np.asarray`` would expand ``obj`` into, counted without expanding it.
+
+    Shared sub-lists (pickle memo references) are counted once per reference but visited once, so
+    a small file of nested references cannot blow up the count's own cost; past ``limit`` elements
+    or :data:`GMR_MAX_DEPTH` levels the count stops with an error.
+    """
+    seen = {} if seen is None else seen
+    if isinstance(obj, np.ndarray):
+        return int(obj.size)
+    if isinstance(obj, dict):
+        items = list(obj.values())
+    elif isinstance(obj, list | tuple):
+        items = obj
+    else:
+        return 1
+    if id(obj) in seen:
+        return seen[id(obj)]
+    if depth > GMR_MAX_DEPTH:
+        raise ValueError(f"nested more than {GMR_MAX_DEPTH} levels deep")
+    total = 0
+    for item in items:
+        total += _implied_size(item, limit, depth + 1, seen)
+        if total > limit:
+            raise ValueError(f"holds more than {limit} numbers")
+    seen[id(obj)] = total
+    return total
+
+
 def load_gmr_pickle(path: str | os.PathLike) -> MotionClip:
     """A GMR (General Motion Retargeting) ``.pkl`` for the 29-DoF G1."""
     path = _existing(path)
+    if path.stat().st_size > GMR_MAX_BYTES:
+        raise _fail(path, f"a GMR pickle of {path.stat().st_size / 2**20:.0f} MiB is over the "
+                          f"{GMR_MAX_BYTES / 2**20:.0f} MiB limit")
     try:
         with open(path, "rb") as handle:
             data = _ArrayUnpickler(handle).load()
@@ -391,6 +426,10 @@ def load_gmr_pickle(path: str | os.PathLike) -> MotionClip:
         raise _fail(path, f"not a readable GMR pickle ({error})") from None
     if not isinstance(data, dict):
         raise _fail(path, f"a GMR pickle holds a dict, found {type(data).__name__}")
+    try:
+        _implied_size(data, GMR_MAX_NUMBERS)
+    except (ValueError, RecursionError) as error:
+        raise _fail(path, f"not a GMR motion: the pickle {error}") from None
     _require(data, _GMR_REQUIRED, path, "GMR .pkl")
     fps = _fps(data["fps"], path)
     dims: dict[str, int] = {}

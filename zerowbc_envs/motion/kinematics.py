@@ -27,8 +27,8 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-from zerowbc_envs.motion.clip import G_INTER_DIM, N_JOINTS, MotionClip, MotionFormatError, pack_g_inter
-from zerowbc_envs.robots.g1 import INTERACTION_BODIES, TRACKED_BODIES, G1Indices, build_g1_model
+from zerowbc_envs.motion.clip import FPS_RANGE, G_INTER_DIM, N_JOINTS, MotionClip, MotionFormatError, pack_g_inter
+from zerowbc_envs.robots.g1 import INTERACTION_BODIES, JOINT_NAMES, TRACKED_BODIES, G1Indices, build_g1_model
 from zerowbc_envs.utils.rotations import (
     angular_velocity_from_quats,
     quat_continuous,
@@ -38,6 +38,9 @@ from zerowbc_envs.utils.rotations import (
 
 # Input quaternions may be off unit length by this much (float32 files); they are renormalized.
 QUAT_NORM_TOL = 1e-3
+# Joint angles may overshoot the model's limits by this much (rad): other models' limits and
+# retargeting round-off differ a little, degrees or a scrambled order differ a lot.
+JOINT_RANGE_MARGIN = 0.5
 
 
 @functools.lru_cache(maxsize=1)
@@ -166,12 +169,15 @@ def clip_from_joint_angles(
     """
     where = name or "clip_from_joint_angles"
     fps = float(fps)
-    if not np.isfinite(fps) or fps <= 0:
-        raise MotionFormatError(f"{where}: 'fps' must be a positive number, got {fps}")
+    if not FPS_RANGE[0] <= fps <= FPS_RANGE[1]:
+        raise MotionFormatError(f"{where}: 'fps' must be a frame rate of {FPS_RANGE[0]:g}-{FPS_RANGE[1]:g} Hz, "
+                                f"got {fps}")
     t = int(np.shape(joint_pos)[0]) if np.ndim(joint_pos) >= 1 else 0
     if t < 2:
         raise MotionFormatError(f"{where}: a clip needs at least 2 frames, 'joint_pos' has shape {np.shape(joint_pos)}")
     joint_pos = _checked(joint_pos, "joint_pos", (t, N_JOINTS), where)
+    model = default_model() if model is None else model
+    _check_joint_range(joint_pos, model, where)
     root_pos = _checked(root_pos, "root_pos", (t, 3), where)
     root_quat = _checked(root_quat, "root_quat", (t, 4), where)
     check_unit_quats(root_quat, "root_quat", where)
@@ -184,7 +190,6 @@ def clip_from_joint_angles(
     root_lin_vel = np.gradient(root_pos, dt, axis=0)
     root_ang_vel = angular_velocity_from_quats(root_quat, dt)
 
-    model = default_model() if model is None else model
     qpos, qvel = generalized_coordinates(model, joint_pos, root_pos, root_quat, joint_vel, root_lin_vel, root_ang_vel)
     bodies = body_states(model, qpos, qvel, body_ids(model, TRACKED_BODIES))
     if g_inter is None:
@@ -198,6 +203,19 @@ def clip_from_joint_angles(
         body_lin_vel_w=bodies.lin_vel_w, body_ang_vel_w=bodies.ang_vel_w, g_inter=g_inter,
         difficulty=difficulty, text=text, source=source, name=name,
     )
+
+
+def _check_joint_range(joint_pos: np.ndarray, model: mujoco.MjModel, where: str) -> None:
+    """Refuse joint angles that no G1 can reach (beyond its limits by :data:`JOINT_RANGE_MARGIN`):
+    a file in degrees, or in another robot's joint order, is wrong, not a motion."""
+    lo, hi = model.jnt_range[_indices(model).joint_ids].T
+    excess = np.maximum(lo - joint_pos, joint_pos - hi)
+    if np.any(excess > JOINT_RANGE_MARGIN):
+        frame, joint = np.unravel_index(int(np.argmax(excess)), excess.shape)
+        raise MotionFormatError(
+            f"{where}: joint {JOINT_NAMES[joint]!r} is {joint_pos[frame, joint]:.3f} rad at frame {frame}, "
+            f"{excess[frame, joint]:.2f} rad beyond its range [{lo[joint]:.2f}, {hi[joint]:.2f}]; joint angles are "
+            f"radians in Unitree's joint order")
 
 
 def clip_body_states(clip: MotionClip, names: tuple[str, ...] | list[str],

@@ -53,22 +53,27 @@ class MotionLibrary:
         ``joint_order`` and ``csv_quat_order`` are passed to :func:`load_motion`.
 
         A file that does not read raises :class:`MotionFormatError` naming it, unless
-        ``skip_invalid``, in which case it is logged as a warning and left out.
+        ``skip_invalid``: then the good files load and one warning lists every bad one with its
+        reason (no readable file at all is still an error).
         """
         folder = Path(path)
         if not folder.is_dir():
             raise FileNotFoundError(f"motion folder not found: {folder}")
         files = sorted(p for p in folder.iterdir() if p.is_file() and p.suffix.lower() in SUPPORTED_SUFFIXES)
-        clips = []
+        clips, bad = [], []
         for file in files:
             try:
                 clips.append(load_motion(file, joint_order=joint_order, csv_quat_order=csv_quat_order))
             except MotionFormatError as error:
                 if not skip_invalid:
                     raise
-                logger.warning("skipping unreadable motion file %s: %s", file, error)
+                bad.append(str(error))
+        if bad:
+            logger.warning("skipped %d of %d motion files in %s (pass --strict to make this an error):\n  %s",
+                           len(bad), len(files), folder, "\n  ".join(bad))
         if not clips:
-            raise ValueError(f"no readable motion files ({', '.join(SUPPORTED_SUFFIXES)}) in {folder}")
+            raise ValueError(f"no readable motion files ({', '.join(SUPPORTED_SUFFIXES)}) in {folder}"
+                             + (f": {len(bad)} unreadable, the first: {bad[0]}" if bad else ""))
         return cls(clips, fps)
 
     # ------------------------------------------------------------------ access

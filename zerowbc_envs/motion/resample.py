@@ -19,7 +19,7 @@ import dataclasses
 
 import numpy as np
 
-from zerowbc_envs.motion.clip import MotionClip
+from zerowbc_envs.motion.clip import FPS_RANGE, MotionClip
 from zerowbc_envs.utils.rotations import quat_continuous, quat_slerp
 
 # Frame rates closer than this are the same rate (no resampling).
@@ -60,8 +60,8 @@ def slerp_frames(quats: np.ndarray, i0: np.ndarray, i1: np.ndarray, w: np.ndarra
 def resample(clip: MotionClip, fps: float = 50.0) -> MotionClip:
     """``clip`` at ``fps`` frames per second; the same object when its rate already matches."""
     fps = float(fps)
-    if not np.isfinite(fps) or fps <= 0:
-        raise ValueError(f"fps must be a positive number, got {fps}")
+    if not FPS_RANGE[0] <= fps <= FPS_RANGE[1]:
+        raise ValueError(f"fps must be a frame rate of {FPS_RANGE[0]:g}-{FPS_RANGE[1]:g} Hz, got {fps}")
     if abs(clip.fps - fps) <= _FPS_ATOL:
         return clip
     times = resample_times(clip.num_frames, clip.fps, fps)

@@ -279,6 +279,7 @@ class TrackingEnvConfig:
     """Everything that defines the task. Build variants with dataclasses.replace."""
 
     motions: str = "builtin"  # "builtin", a motion file, or a folder of motion files
+    strict_motions: bool = False  # a folder's unreadable files are an error (else listed and left out)
     robot_mjcf: str | None = None  # an external official G1 MJCF instead of the built-in model
     decimation: int = 4  # physics 200 Hz, policy 50 Hz
     episode_length_s: float = 10.0

@@ -88,7 +88,7 @@ def load_motions(config: TrackingEnvConfig, motions=None) -> list[MotionClip]:
         if source == "builtin":
             motions = MotionLibrary.builtin().clips
         elif Path(source).is_dir():
-            motions = MotionLibrary.from_folder(source).clips
+            motions = MotionLibrary.from_folder(source, skip_invalid=not config.strict_motions).clips
         else:
             motions = [load_motion(source)]
     elif isinstance(motions, MotionLibrary):
