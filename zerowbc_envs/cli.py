@@ -436,8 +436,8 @@ def cmd_motions(args: argparse.Namespace) -> int:
 
 def cmd_render_camera(args: argparse.Namespace) -> int:
     out = Path(args.out)
-    if out.suffix.lower() != ".png":
-        raise CLIError(f"--out must name a .png file, got {out}")
+    if out.suffix.lower() != ".png" or out.is_dir():
+        raise CLIError(f"--out must name a .png file, got {out}{' (a folder)' if out.is_dir() else ''}")
     library = load_library(args.motions, args.joint_order, args.csv_quat, args.strict)
     (clip,) = select_clips(library, args.clip, every=False)
     writable_folder(out.parent)
@@ -514,6 +514,9 @@ def main(argv: Sequence[str] | None = None, parser: argparse.ArgumentParser | No
         return args.run(args)
     except CLIError as error:
         parser.exit(2, f"zerowbc {args.command}: error: {error}\n")
+    except OSError as error:  # a full disk, a vanished folder: what the system said, not a traceback
+        where = f" ({error.filename})" if getattr(error, "filename", None) else ""
+        parser.exit(2, f"zerowbc {args.command}: error: {error.strerror or error}{where}\n")
 
 
 if __name__ == "__main__":

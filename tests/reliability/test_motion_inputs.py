@@ -126,3 +126,23 @@ def test_cli_strict_flag(tmp_path, capsys):
         env_cli.main(["--quiet", "motions", str(tmp_path), "--strict"])
     assert exit_info.value.code == 2
     assert "broken.npz" in capsys.readouterr().err
+
+
+def test_render_camera_out_at_a_folder_and_a_full_disk_are_one_line(tmp_path, capsys, monkeypatch):
+    folder = tmp_path / "shot.png"
+    folder.mkdir()
+    with pytest.raises(SystemExit) as exit_info:
+        env_cli.main(["--quiet", "render-camera", "--out", str(folder)])
+    assert exit_info.value.code == 2 and "(a folder)" in capsys.readouterr().err
+
+    import errno
+
+    def full_disk(*args, **kwargs):
+        raise OSError(errno.ENOSPC, "No space left on device", str(tmp_path / "x.png"))
+
+    monkeypatch.setattr(env_cli, "write_png", full_disk)
+    with pytest.raises(SystemExit) as exit_info:
+        env_cli.main(["--quiet", "render-camera", "--out", str(tmp_path / "x.png"), "--size", "64x64"])
+    err = capsys.readouterr().err
+    assert exit_info.value.code == 2 and "No space left on device" in err and "Traceback" not in err
+    assert not (tmp_path / "x.png").exists()
