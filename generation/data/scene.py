@@ -200,13 +200,13 @@ def sample_scene(task: str, rng: np.random.Generator, object_kind: str | None = 
             target = _ahead(start, rng.uniform(2.0, 4.5), bearing)
             return Scene(**common, target=tuple(target), target_color=marker)
         distance = rng.uniform(2.2, OBJECT_DISTANCE[1])
-        size = _object_size(kind, rng)
+        size = sample_object_size(kind, rng)
         centre = _ahead(start, distance, bearing)
         toward_start = start.xy - centre
         toward_start /= np.linalg.norm(toward_start)
         yaw = float(np.arctan2(toward_start[1], toward_start[0]) + rng.uniform(-0.5, 0.5))
         scene = Scene(**common, object_kind=kind, object_pose=Pose2D(*centre, _wrap(yaw)), object_size=size,
-                      color=color, seat_height=_seat_height(kind, rng), target=(0.0, 0.0))
+                      color=color, seat_height=sample_seat_height(kind, rng), target=(0.0, 0.0))
         # Stop in front of the prop, on the side facing the start.
         target = centre + toward_start * (scene.object_radius + rng.uniform(0.35, 0.5))
         return _replace_target(scene, target)
@@ -215,7 +215,7 @@ def sample_scene(task: str, rng: np.random.Generator, object_kind: str | None = 
         distance = rng.uniform(1.6, 2.4)
         bearing = float(rng.uniform(-0.25, 0.25))
         centre = _ahead(start, distance, bearing)
-        size = _object_size("obstacle", rng)
+        size = sample_object_size("obstacle", rng)
         beyond = _ahead(start, distance + rng.uniform(1.4, 2.0), bearing + rng.uniform(-0.12, 0.12))
         return Scene(**common, object_kind="obstacle", object_pose=Pose2D(*centre, float(rng.uniform(-np.pi, np.pi))),
                      object_size=size, color=color, target=tuple(beyond))
@@ -227,12 +227,12 @@ def sample_scene(task: str, rng: np.random.Generator, object_kind: str | None = 
                      color=color, side=("left", "right")[int(rng.integers(2))])
 
     if task == "sit":
-        size = _object_size(kind, rng)
+        size = sample_object_size(kind, rng)
         centre = _ahead(start, rng.uniform(2.2, 4.0), bearing)
         toward_start = start.xy - centre
         yaw = _wrap(float(np.arctan2(toward_start[1], toward_start[0]) + rng.uniform(-0.5, 0.5)))
         scene = Scene(**common, object_kind=kind, object_pose=Pose2D(*centre, yaw), object_size=size, color=color,
-                      seat_height=_seat_height(kind, rng), target=(0.0, 0.0))
+                      seat_height=sample_seat_height(kind, rng), target=(0.0, 0.0))
         seat_centre, half = scene.seat_surface()
         pose = scene.object_pose
         lateral = rng.uniform(-1.0, 1.0) * max(0.0, half[1] - 0.45) if kind == "sofa" else 0.0
@@ -241,7 +241,7 @@ def sample_scene(task: str, rng: np.random.Generator, object_kind: str | None = 
         return _replace_target(scene, pelvis)
 
     if task == "carry_box":
-        size = _object_size("box", rng)
+        size = sample_object_size("box", rng)
         distance = rng.uniform(1.5, 2.6)
         centre = _ahead(start, distance, bearing)
         to_box = np.arctan2(*(centre - start.xy)[::-1])
@@ -266,7 +266,8 @@ def sample_scene(task: str, rng: np.random.Generator, object_kind: str | None = 
     return Scene(**common, turn_angle=angle)
 
 
-def _object_size(kind: str, rng: np.random.Generator) -> tuple[float, float, float]:
+def sample_object_size(kind: str, rng: np.random.Generator) -> tuple[float, float, float]:
+    """A random (depth, width, height) in metres for a prop of ``kind``."""
     if kind == "sofa":
         return (float(rng.uniform(0.80, 0.95)), float(rng.uniform(1.5, 2.1)), float(rng.uniform(0.75, 0.9)))
     if kind == "chair":
@@ -281,7 +282,8 @@ def _object_size(kind: str, rng: np.random.Generator) -> tuple[float, float, flo
     raise ValueError(f"no size for {kind!r}")
 
 
-def _seat_height(kind: str, rng: np.random.Generator) -> float:
+def sample_seat_height(kind: str, rng: np.random.Generator) -> float:
+    """A random seat surface height (m) for a sofa or chair; 0 for other kinds (draws nothing then)."""
     if kind not in SEAT_HEIGHT:
         return 0.0
     low, high = SEAT_HEIGHT[kind]
