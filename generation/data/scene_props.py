@@ -5,9 +5,8 @@ height, plus a random chair style or obstacle shape), a floor marker where the t
 (navigation without a prop, the box's drop-off), optional distractor props, and a random room.
 Each prop carries a role: ``target`` (the task's prop), ``marker``, ``distractor``.
 
-Markers are thin ``platform`` props (:data:`MARKER_SIZE`, 5 mm high), the props module having no
-non-colliding decal; for the human dataset nothing collides anyway, and a robot would step over
-5 mm unnoticed.
+Markers are ``marker`` props (:data:`MARKER_SIZE`, 5 mm high): seen in the image, without collision
+in the physics.
 
 Distractors keep out of the task's corridor (:func:`keep_out`): the strips the person walks
 along (start -> prop -> target), a circle around where they turn or stand, the ball's roll path;
@@ -124,7 +123,7 @@ def marker_prop(scene: Scene) -> PropSpec | None:
         return None
     start = scene.start
     yaw = math.atan2(scene.target[1] - start.y, scene.target[0] - start.x)  # a face turned to the person
-    return PropSpec("platform", float(scene.target[0]), float(scene.target[1]), _wrap(yaw), MARKER_SIZE,
+    return PropSpec("marker", float(scene.target[0]), float(scene.target[1]), _wrap(yaw), MARKER_SIZE,
                     color=scene.target_color)
 
 

@@ -149,7 +149,7 @@ def test_markers_and_distractors():
         scene = sample_scene("carry_box", rng)
         staged = stage(scene, rng, distractors=3)
         marker = staged.spec.props[staged.index("marker")]
-        assert marker.kind == "platform" and marker.size == MARKER_SIZE and marker.color == scene.target_color
+        assert marker.kind == "marker" and marker.size == MARKER_SIZE and marker.color == scene.target_color
         assert np.allclose((marker.x, marker.y), scene.target_xy)
         for prop, role in zip(staged.spec.props, staged.roles, strict=True):
             if role == "distractor":

@@ -58,3 +58,24 @@ def test_scene_size_limits():
         SceneSpec.from_json(" " * 2_000_000)
     with pytest.raises(ValueError, match="PropSpec"):
         SceneSpec(props=("box",))
+
+
+def test_a_marker_is_seen_but_not_felt():
+    import mujoco
+    import numpy as np
+
+    from zerowbc_envs.scene.layout import SceneSpec, build_scene_model
+    from zerowbc_envs.scene.props import PropSpec, prop_geom_ids
+
+    marker = PropSpec("marker", 0.0, 0.0, 0.0, (0.5, 0.5, 0.005), color="red")
+    ball = PropSpec("ball", 0.0, 0.0, 0.0, (0.22, 0.22, 0.22), color="white")
+    scene = SceneSpec((marker, ball))
+    model = build_scene_model(scene, (64, 64))
+    data = mujoco.MjData(model)
+    geoms = prop_geom_ids(model, scene.body_names()[0])
+    assert model.geom_contype[geoms].max() == 0 and model.geom_conaffinity[geoms].max() == 0
+    assert model.geom_rgba[geoms, 3].min() > 0  # visible
+    mujoco.mj_step(model, data, 400)  # 2 s: the ball settles on the floor through the marker
+    ball_z = data.xpos[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, scene.body_names()[1])][2]
+    assert abs(ball_z - 0.11) < 2e-3
+    assert not any(np.isin([c.geom1, c.geom2], geoms).any() for c in data.contact[:data.ncon])

@@ -52,6 +52,7 @@ _REPRESENTATIVE: dict[str, PropSpec] = {
     "chair": PropSpec("chair", size=(0.5, 0.5, 0.9), seat_height=0.45, style="four_legs"),
     "obstacle": PropSpec("obstacle", size=(0.4, 0.4, 0.6), style="block"),
     "platform": PropSpec("platform", size=(1.0, 1.0, 0.2)),
+    "marker": PropSpec("marker", size=(0.5, 0.5, 0.005)),
 }
 
 

@@ -19,7 +19,9 @@ Numbers (documented here, used below):
 - football: size 5, radius 0.11 m, 0.43 kg, a thin shell (inertia 2/3 m r^2); rolling friction
   small so that a kicked ball rolls for metres;
 - obstacles: :data:`OBSTACLE_SHAPES`;
-- platform: a step or stage to stand on (any height; 0.1-0.4 m in the dataset).
+- platform: a step or stage to stand on (any height; 0.1-0.4 m in the dataset);
+- marker: a coloured patch on the floor (a goal or a drop-off spot), seen but not felt: it has no
+  collision, so a robot walks over it as over the floor.
 """
 
 from __future__ import annotations
@@ -30,7 +32,7 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-PROP_KINDS: tuple[str, ...] = ("box", "sofa", "chair", "ball", "obstacle", "platform")
+PROP_KINDS: tuple[str, ...] = ("box", "sofa", "chair", "ball", "obstacle", "platform", "marker")
 FREE_KINDS: tuple[str, ...] = ("box", "ball")
 CHAIR_STYLES: tuple[str, ...] = ("four_legs", "pedestal", "armchair", "sled")
 OBSTACLE_SHAPES: tuple[str, ...] = ("block", "cylinder", "pillar", "barrier", "cone")
@@ -236,7 +238,14 @@ def _platform(body, prop: PropSpec, name: str, rgba, default) -> None:
     _box(body, default, f"{name}/top", (0, 0, 0.5 * height), (0.5 * depth, 0.5 * width, 0.5 * height), rgba)
 
 
-BUILDERS = {"sofa": _sofa, "chair": _chair, "obstacle": _obstacle, "platform": _platform}
+def _marker(body, prop: PropSpec, name: str, rgba, default) -> None:
+    depth, width, height = prop.size
+    geom = _geom(body, default, f"{name}/patch", mujoco.mjtGeom.mjGEOM_BOX, (0.5 * depth, 0.5 * width, 0.5 * height),
+                 pos=(0, 0, 0.5 * height), rgba=rgba)
+    geom.contype = geom.conaffinity = 0
+
+
+BUILDERS = {"sofa": _sofa, "chair": _chair, "obstacle": _obstacle, "platform": _platform, "marker": _marker}
 
 
 def prop_geom_ids(model: mujoco.MjModel, body_name: str) -> np.ndarray:
