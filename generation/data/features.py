@@ -19,7 +19,7 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from generation.data.samples import DEFAULT_MIN_TARGET_FRACTION, MIN_TARGET_FRACTION
+from generation.data.samples import BALL_DISTANCE, DEFAULT_MIN_TARGET_FRACTION
 
 FIELD_DOCS: dict[str, str] = {
     "id": "sequence id, `<stream>-<index>` (the stream `zero_shot` holds the chair tasks)",
@@ -137,8 +137,8 @@ standing pose), varied per sample by +-5 cm in height and +-20 deg in pitch. Ima
 - `text_only`: motions with text and no image (the role HumanML3D plays in the paper).
 
 In every image the task's prop is visible: its centre projects inside the frame and it covers at
-least {DEFAULT_MIN_TARGET_FRACTION:.1%} of the pixels ({MIN_TARGET_FRACTION["ball"]:.2%} for the football: a size-5 ball 4 m away
-covers about 0.1% of a 70-degree view), measured on MuJoCo's segmentation (`target_fraction`). Distractor props stand
+least {DEFAULT_MIN_TARGET_FRACTION:.1%} of the pixels (the football stands {BALL_DISTANCE[0]}-{BALL_DISTANCE[1]} m ahead for that), measured on
+MuJoCo's segmentation (`target_fraction`). Distractor props stand
 clear of the path the person walks and of the line to the task's prop.
 
 The chair category is held out of `train` and `test`: no instruction or paraphrase there names a

@@ -17,6 +17,7 @@ import argparse
 import json
 import math
 import sys
+import tempfile
 from pathlib import Path
 from typing import Any
 
@@ -134,7 +135,9 @@ def write_preview(dataset_dir: Path, out_dir: Path, sample: str | None = None) -
     files = sorted(str(p) for p in (dataset_dir / "data").glob("*.parquet"))
     if not files:
         raise ValueError(f"{dataset_dir} holds no dataset (no data/*.parquet)")
-    table = datasets.load_dataset("parquet", data_files=files, split="train")
+    # A throwaway cache: the shared one keys on paths, and a rebuilt folder would read as the old build.
+    with tempfile.TemporaryDirectory() as cache:
+        table = datasets.load_dataset("parquet", data_files=files, split="train", cache_dir=cache, keep_in_memory=True)
     ids = table["id"]
     if sample is None:
         candidates = [i for i, r in enumerate(table.select_columns(["source", "task"])) if

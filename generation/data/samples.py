@@ -33,7 +33,7 @@ import numpy as np
 
 from generation.data.camera import ChestCamera, in_frame, project
 from generation.data.procedural import ProceduralMotion, generate_with_info
-from generation.data.scene import Pose2D, sample_scene
+from generation.data.scene import Pose2D, Scene, sample_scene
 from generation.data.scene_props import StagedScene, express, stage, staged_to_dict
 from generation.smpl import skeleton
 from generation.smpl.motion import SMPLMotion
@@ -56,13 +56,24 @@ STREAM_TASKS: dict[str, tuple[tuple[str, str | None], ...]] = {
 GENERAL_NAVIGATION_KINDS = ("none", "sofa", "box", "ball")
 DISTRACTORS = {"ego_interaction": (0, 2), "zero_shot": (0, 2), "ego_general": (1, 3)}  # inclusive ranges
 HELD_OUT_KIND = "chair"
-# The task prop must cover this share of the image. A size-5 football 4 m away covers about 0.1% of a
-# 70-degree view, so requiring 0.5% of balls would confine kicks to balls within 1.7 m.
-MIN_TARGET_FRACTION = {"ball": 0.0008}
+# The task prop must cover this share of the image (the real-world protocol: the target is in the
+# first view). A size-5 football 4 m away covers only about 0.1% of a 70-degree view, so kicks with
+# an image put the ball 1.3-1.7 m ahead (:func:`ball_within_sight`), where it covers 0.5% or more.
+MIN_TARGET_FRACTION: dict[str, float] = {}
 DEFAULT_MIN_TARGET_FRACTION = 0.005
+BALL_DISTANCE = (1.3, 1.7)
 FRAME_MARGIN = 0.03  # the prop's centre projects at least this share of the frame inside its border
 MIN_IMAGE_STD = 8.0  # grey levels: below, the view is blank (a bare floor)
 MAX_ATTEMPTS = 30
+
+
+def ball_within_sight(scene: Scene, rng: np.random.Generator) -> Scene:
+    """``scene`` with its ball moved along the same bearing to :data:`BALL_DISTANCE` from the start."""
+    offset = scene.object_pose.xy - scene.start.xy
+    bearing = math.atan2(offset[1], offset[0])
+    distance = float(rng.uniform(*BALL_DISTANCE))
+    x, y = scene.start.xy + distance * np.array([math.cos(bearing), math.sin(bearing)])
+    return replace(scene, object_pose=Pose2D(float(x), float(y), scene.object_pose.yaw))
 
 
 def sample_rng(seed: int, stream: str, index: int) -> np.random.Generator:
@@ -152,6 +163,8 @@ def make_sample(stream: str, index: int, options: SampleOptions, renderer: Any =
     for _attempt in range(MAX_ATTEMPTS):
         task, kind = task_of(stream, index, rng)
         scene = sample_scene(task, rng, object_kind=kind)
+        if with_image and task == "kick_ball":
+            scene = ball_within_sight(scene, rng)
         if not with_image:
             staged, camera = StagedScene(scene, SceneSpec(), ()), None
         else:

@@ -41,7 +41,9 @@ def built(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def rows(built) -> list[dict]:
-    loaded = datasets.load_dataset(str(built))  # the card's `configs` name the splits
+    # The card's `configs` name the splits. A private cache: pytest reuses temporary paths, and the
+    # datasets cache would hand back an earlier build made at the same path.
+    loaded = datasets.load_dataset(str(built), cache_dir=str(built.parent / "hf_cache"))
     return [row for split in loaded for row in loaded[split]]
 
 
@@ -77,7 +79,7 @@ def _view(renderer, row):
 # ---------------------------------------------------------------------------- format
 def test_hugging_face_round_trip(built, rows):
     files = {split: str(built / "data" / f"{split}-*.parquet") for split in ("train", "test", "zero_shot")}
-    loaded = datasets.load_dataset("parquet", data_files=files)
+    loaded = datasets.load_dataset("parquet", data_files=files, cache_dir=str(built.parent / "hf_cache_parquet"))
     assert {k: len(v) for k, v in loaded.items()} == {"train": 13, "test": 4, "zero_shot": 2}
     features = loaded["train"].features
     assert isinstance(features["image"], datasets.Image)
@@ -128,7 +130,7 @@ def test_target_prop_visible_in_every_interaction_image(rows, renderer):
         target = staged.index("target")
         fraction = view.prop_fraction(target)
         kind = staged.spec.props[target].kind
-        assert fraction >= min_target_fraction(kind), f"{row['id']}: the {kind} covers {fraction:.4%}"
+        assert fraction >= min_target_fraction(kind), f"{row['id']}: the {kind} covers {fraction:.4%} (stored {row['target_fraction']:.4%})"
         assert fraction == pytest.approx(row["target_fraction"], rel=1e-5)
         pos, quat = camera.world_pose(origin.x, origin.y, origin.yaw)
         pixel, depth = project(prop_centre(staged, target)[None], pos, quat, CONFIG.image_size, camera.fovy)
