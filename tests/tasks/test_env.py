@@ -236,6 +236,15 @@ def test_rgb_and_chest_camera_rendering(clips):
     assert frame.shape == (64, 80, 3) and frame.dtype == np.uint8 and frame.std() > 5
     ego = env.render_camera(g1.CHEST_CAMERA)
     assert ego.shape == (64, 80, 3) and not np.array_equal(ego, frame)
+    # Segmentation: the chest camera, pitched 20 deg down, sees the floor in its lower half.
+    seg = env.render_camera(g1.CHEST_CAMERA, segmentation=True)
+    assert seg.shape == (64, 80, 2)
+    floor = mujoco.mj_name2id(env.core.model, mujoco.mjtObj.mjOBJ_GEOM, "floor")
+    bottom = seg[48:, :, :]
+    assert np.mean((bottom[..., 0] == floor) & (bottom[..., 1] == mujoco.mjtObj.mjOBJ_GEOM)) > 0.9
+    # RGB again afterwards (MuJoCo's infinite floor shifts its texture with the previous camera, so not bitwise).
+    again = env.render_camera(g1.CHEST_CAMERA)
+    assert again.shape == (64, 80, 3) and np.abs(again.astype(int) - ego).mean() < 3
     env.close()
 
 

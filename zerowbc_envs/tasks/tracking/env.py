@@ -146,13 +146,16 @@ class G1InteractiveTrackingEnv(gym.Env):
             return None
         return self.render_camera(self.config.render_camera, markers=True)
 
-    def render_camera(self, camera: str = "chest_camera", markers: bool = False) -> np.ndarray:
-        """An RGB image (H, W, 3) from a camera of the model, e.g. the egocentric ``chest_camera``."""
+    def render_camera(self, camera: str = "chest_camera", markers: bool = False,
+                      segmentation: bool = False) -> np.ndarray:
+        """An RGB image (H, W, 3) from a camera of the model, e.g. the egocentric ``chest_camera``; with
+        ``segmentation``, (H, W, 2) int32 object ids and types instead (MuJoCo's segmentation render),
+        e.g. to check which props the robot sees."""
         if self._offscreen is None:
             height, width = self.config.render_size
             self._offscreen = OffscreenRenderer(self.core.physics.models[0], height, width)
         return self._offscreen.render(self.core.physics.datas[0], camera,
-                                      self._target_markers() if markers else None)
+                                      self._target_markers() if markers else None, segmentation=segmentation)
 
     def _target_markers(self) -> np.ndarray:
         core = self.core

@@ -38,8 +38,11 @@ class OffscreenRenderer:
         self._option = mujoco.MjvOption()
 
     def render(self, data: mujoco.MjData, camera: str, markers: np.ndarray | None = None,
-               model: mujoco.MjModel | None = None) -> np.ndarray:
-        """``model``: the model of ``data`` when it is not the renderer's (a sub-environment's own copy
+               model: mujoco.MjModel | None = None, segmentation: bool = False) -> np.ndarray:
+        """RGB (H, W, 3) uint8, or with ``segmentation`` (H, W, 2) int32: the object id and the object
+        type (``mjtObj``, geoms are ``mjOBJ_GEOM``) seen at each pixel, -1 for none.
+
+        ``model``: the model of ``data`` when it is not the renderer's (a sub-environment's own copy
         with resized props); it must share the renderer model's assets."""
         if model is None:
             self._renderer.update_scene(data, camera=camera)
@@ -51,9 +54,15 @@ class OffscreenRenderer:
                 raise ValueError(f"the model has no camera {camera!r}")
             mujoco.mjv_updateScene(model, data, self._option, None, cam, mujoco.mjtCatBit.mjCAT_ALL,
                                    self._renderer.scene)
-        if markers is not None:
+        if markers is not None and not segmentation:
             _add_markers(self._renderer.scene, markers)
-        return self._renderer.render().copy()
+        if not segmentation:
+            return self._renderer.render().copy()
+        self._renderer.enable_segmentation_rendering()
+        try:
+            return self._renderer.render().copy()
+        finally:
+            self._renderer.disable_segmentation_rendering()
 
     def close(self) -> None:
         self._renderer.close()
