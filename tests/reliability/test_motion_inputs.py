@@ -146,3 +146,37 @@ def test_render_camera_out_at_a_folder_and_a_full_disk_are_one_line(tmp_path, ca
     err = capsys.readouterr().err
     assert exit_info.value.code == 2 and "No space left on device" in err and "Traceback" not in err
     assert not (tmp_path / "x.png").exists()
+
+
+def test_retargeting_a_folder_with_a_symlink_loop(tmp_path, capsys):
+    from generation.data.procedural import generate
+    from generation.data.scene import sample_scene
+    from generation.retarget.cli import main as retarget_main
+    from generation.smpl.formats import save_smpl_motion
+
+    source = tmp_path / "in"
+    (source / "a").mkdir(parents=True)
+    (source / "a" / "back").symlink_to(source, target_is_directory=True)  # a loop
+    rng = np.random.default_rng(0)
+    motion = generate(sample_scene("idle", rng), rng)
+    save_smpl_motion(motion, source / "a" / "idle.npz")
+    assert retarget_main([str(source), str(tmp_path / "out")]) == 0
+    assert (tmp_path / "out" / "a" / "idle.npz").is_file()
+    assert "retargeted 1 motions" in capsys.readouterr().out
+
+
+def test_a_file_name_that_is_not_utf8_runs_the_demo(tmp_path):
+    import os
+
+    folder = tmp_path / "clips"
+    folder.mkdir()
+    name = os.fsdecode(b"caf\xe9_walk.npz")  # Latin-1 bytes: not UTF-8
+    builtin_clips()[0].save(folder / name)
+    out = tmp_path / "demo"
+    code = env_cli.main(["--quiet", "demo", "--motions", str(folder), "--seconds", "0.2", "--size", "64x80",
+                         "--out", str(out)])
+    assert code == 0
+    metrics = list(out.glob("*_metrics.json"))
+    import json
+
+    assert len(metrics) == 1 and json.loads(metrics[0].read_text(encoding="utf-8"))["clip"] == "caf\ufffd_walk"

@@ -238,7 +238,7 @@ class MotionClip:
             source=str(arrays.get("source", "")), name=str(path),  # errors name the file
             scene=_read_scene(arrays, path), **{key: arrays[key] for key in _ARRAY_FIELDS},
         )
-        clip.name = path.stem
+        clip.name = clip_name(path)
         return clip
 
 
@@ -253,6 +253,12 @@ def _read_scene(arrays: dict[str, np.ndarray], path: Path) -> SceneSpec | None:
         return SceneSpec.from_json(str(value))
     except ValueError as error:
         raise MotionFormatError(f"{path}: field 'scene_json': {error}") from None
+
+
+def clip_name(path: Path) -> str:
+    """A clip's name from its file: the stem, with bytes that are not UTF-8 (a file name from another
+    system) shown as U+FFFD, so that plots, JSON and markdown can always write it."""
+    return os.fsencode(path.stem).decode("utf-8", errors="replace")
 
 
 def reorder_joints(values: np.ndarray, names: list[str] | tuple[str, ...]) -> np.ndarray:

@@ -44,7 +44,7 @@ from typing import Any
 import mujoco
 import numpy as np
 
-from zerowbc_envs.motion.clip import FPS_RANGE, N_JOINTS, MotionClip, MotionFormatError, reorder_joints
+from zerowbc_envs.motion.clip import FPS_RANGE, N_JOINTS, MotionClip, MotionFormatError, clip_name, reorder_joints
 from zerowbc_envs.motion.joint_order import (
     BODY_ORDERS,
     JOINT_ORDERS,
@@ -129,7 +129,7 @@ def _build(path: Path, fmt: str, fps: float, joint_pos: np.ndarray, root_pos: np
            root_quat: np.ndarray) -> MotionClip:
     # Named by the full path while it is checked, so any error names the file; then by its stem.
     clip = clip_from_joint_angles(fps, joint_pos, root_pos, root_quat, name=str(path), source=f"{fmt}:{path}")
-    clip.name = path.stem
+    clip.name = clip_name(path)
     return clip
 
 
