@@ -1,0 +1,249 @@
+"""The VQ-VAE motion tokenizer: shapes, loss terms, EMA codebook, dead-code reset, persistence."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from generation.data.procedural import generate
+from generation.data.scene import sample_scene
+from generation.smpl.motion import SMPLMotion
+from generation.tokenizer.config import PRESETS, LossWeights, TokenizerConfig
+from generation.tokenizer.features import fit_normalizer, motion_to_features
+from generation.tokenizer.losses import vq_loss
+from generation.tokenizer.model import MotionVQVAE
+from generation.tokenizer.quantizer import EMAQuantizer
+
+TINY = TokenizerConfig.preset("tiny")
+
+
+@pytest.fixture(autouse=True)
+def one_thread():
+    # Tiny convolutions gain nothing from threads, and on shared cores OpenMP spinning made them 30x slower.
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)
+
+
+@pytest.fixture(scope="module")
+def wave() -> SMPLMotion:
+    rng = np.random.default_rng(0)
+    return generate(sample_scene("wave", rng), rng)
+
+
+def random_motion(t: int, seed: int = 0) -> SMPLMotion:
+    rng = np.random.default_rng(seed)
+    return SMPLMotion(fps=30.0, pose=0.3 * rng.standard_normal((t, 66)), trans=rng.standard_normal((t, 3)))
+
+
+def tiny_model(seed: int = 0, motions: list[SMPLMotion] | None = None) -> MotionVQVAE:
+    torch.manual_seed(seed)
+    normalizer = fit_normalizer(motions) if motions else None
+    return MotionVQVAE(TINY, normalizer)
+
+
+def test_presets_follow_the_paper_table():
+    paper = PRESETS["paper"]
+    assert (paper.down, paper.stride, paper.code_dim, paper.codebook_size, paper.width, paper.depth) == (
+        2,
+        2,
+        512,
+        2048,
+        512,
+        3,
+    )
+    assert paper.loss == LossWeights(1.0, 0.02, 0.10, 0.5, 0.8)
+    assert PRESETS["cpu"].codebook_size == 2048 and PRESETS["cpu"].frames_per_token == 4
+    with pytest.raises(ValueError, match="codebook_size"):
+        dataclasses.replace(TINY, codebook_size=0)
+    with pytest.raises(ValueError, match="preset"):
+        TokenizerConfig.preset("huge")
+
+
+def test_encode_decode_shapes():
+    model = tiny_model().eval()
+    ids = model.encode(random_motion(37))
+    assert ids.shape == (math.ceil(37 / 4),) == (10,)
+    assert ids.dtype == np.int64 and ids.min() >= 0 and ids.max() < TINY.codebook_size
+    out = model.decode(ids, fps=30.0)
+    assert out.num_frames == 40 and out.fps == 30.0
+    assert model.round_trip(random_motion(37)).num_frames == 37
+    batch = model.encode_tensor(torch.zeros(3, 16, 69))
+    assert batch.shape == (3, 4)
+    assert model.decode_tensor(batch).shape == (3, 16, 69)
+    with pytest.raises(ValueError, match="multiple of 4"):
+        model.encode_tensor(torch.zeros(1, 10, 69))
+    with pytest.raises(ValueError, match="fps"):
+        model.encode(SMPLMotion(fps=60.0, pose=np.zeros((8, 66)), trans=np.zeros((8, 3))))
+
+
+def test_edge_padding_repeats_the_last_frame():
+    model = tiny_model().eval()
+    motion = random_motion(37)
+    padded = SMPLMotion(
+        fps=30.0,
+        pose=np.pad(motion.pose, ((0, 3), (0, 0)), mode="edge"),
+        trans=np.pad(motion.trans, ((0, 3), (0, 0)), mode="edge"),
+    )
+    np.testing.assert_array_equal(model.encode(motion), model.encode(padded))
+
+
+def test_encode_is_deterministic_in_eval_mode():
+    model = tiny_model(motions=[random_motion(64)])
+    x = torch.as_tensor(motion_to_features(random_motion(64)))[None]
+    model.train()
+    model(model.normalize(x))  # one training step initializes the codebook from data
+    model.eval()
+    codebook = model.quantizer.codebook.clone()
+    first = model.encode(random_motion(64, seed=3))
+    np.testing.assert_array_equal(first, model.encode(random_motion(64, seed=3)))
+    assert torch.equal(codebook, model.quantizer.codebook)  # eval and encode never touch the codebook
+
+
+def test_loss_terms_match_hand_computed_values():
+    g = torch.Generator().manual_seed(1)
+    m, m_hat = torch.randn(2, 8, 69, generator=g), torch.randn(2, 8, 69, generator=g)
+    z_e, z_q = torch.randn(2, 5, 2, generator=g), torch.randn(2, 5, 2, generator=g)
+    w = LossWeights()
+    terms = vq_loss(m, m_hat, z_e, z_q, w)
+    a, b = m.numpy().astype(np.float64), m_hat.numpy().astype(np.float64)
+    expected = {
+        "recon": np.abs(a - b).mean(),
+        "commit": ((z_e.numpy() - z_q.numpy()) ** 2).mean(),
+        "vel": np.abs(np.diff(a, axis=1) - np.diff(b, axis=1)).mean(),
+        "root_rot": np.abs(a[..., 0:3] - b[..., 0:3]).mean(),
+        "root_pos": np.abs(a[..., 66:69] - b[..., 66:69]).mean(),
+    }
+    expected["total"] = (
+        1.0 * expected["recon"]
+        + 0.02 * expected["commit"]
+        + 0.10 * expected["vel"]
+        + 0.5 * expected["root_rot"]
+        + 0.8 * expected["root_pos"]
+    )
+    assert set(terms) == set(expected)
+    for name, value in expected.items():
+        assert float(terms[name]) == pytest.approx(value, rel=1e-5), name
+
+
+def test_commitment_trains_the_encoder_not_the_codebook():
+    z_e = torch.randn(1, 4, 3, requires_grad=True)
+    z_q = torch.randn(1, 4, 3, requires_grad=True)
+    m = torch.zeros(1, 4, 69)
+    vq_loss(m, m, z_e, z_q, LossWeights())["commit"].backward()
+    assert z_e.grad is not None and z_e.grad.abs().sum() > 0
+    assert z_q.grad is None
+
+
+def test_dead_code_reset_revives_unused_codes():
+    torch.manual_seed(0)
+    q = EMAQuantizer(codebook_size=16, code_dim=4, decay=0.99, reset_threshold=1.0).train()
+    z_e = torch.randn(2, 4, 6)
+    q(z_e)  # initializes from data
+    q.ema_count.fill_(50.0)
+    q.ema_sum.copy_(q.codebook * 50.0)  # consistent EMA state: codes stay where they are
+    dead = torch.tensor([2, 5, 11])
+    q.ema_count[dead] = 0.0
+    before = q.codebook.clone()
+    batch = torch.randn(2, 4, 6) + 10.0  # far from every current code
+    q(batch)
+    rows = batch.permute(0, 2, 1).reshape(-1, 4)
+    for k in dead.tolist():
+        assert not torch.allclose(q.codebook[k], before[k])
+        assert torch.isclose(q.codebook[k][None], rows, atol=1e-6).all(dim=1).any(), k  # one of the batch's vectors
+        assert q.ema_count[k] == 1.0
+    alive = torch.ones(16, dtype=torch.bool)
+    alive[dead] = False
+    assert (q.codebook[alive] - before[alive]).abs().max() < 1.0  # the others only drifted by EMA
+
+
+def test_ema_update_moves_a_used_code_toward_its_assigned_mean():
+    torch.manual_seed(0)
+    q = EMAQuantizer(codebook_size=8, code_dim=3, decay=0.99, reset_threshold=1.0).train()
+    q(torch.randn(1, 3, 8))
+    q.ema_count.fill_(10.0)
+    q.ema_sum.copy_(q.codebook * 10.0)
+    k = 0
+    target = q.codebook[k] + torch.tensor([0.05, -0.03, 0.02])
+    z_e = target[None, :, None].repeat(1, 1, 4)  # four vectors, all nearest to code k
+    assert (q.nearest(z_e.permute(0, 2, 1).reshape(-1, 3)) == k).all()
+    before = q.codebook[k].clone()
+    q(z_e)
+    expected = (0.99 * 10.0 * before + 0.01 * 4 * target) / (0.99 * 10.0 + 0.01 * 4)
+    torch.testing.assert_close(q.codebook[k], expected, atol=1e-5, rtol=1e-4)
+    assert (q.codebook[k] - target).norm() < (before - target).norm()
+
+
+def test_overfits_one_procedural_motion(wave):
+    model = tiny_model(motions=[wave]).train()
+    t = (wave.num_frames // 4) * 4
+    x = model.normalize(torch.as_tensor(motion_to_features(wave)[:t]))[None]
+    opt = torch.optim.Adam(model.parameters(), lr=4e-3)
+    with torch.no_grad():
+        initial = float((model(x)["recon"] - x).abs().mean())
+    for _ in range(300):
+        terms, _ = model.compute_loss(x)
+        opt.zero_grad()
+        terms["total"].backward()
+        opt.step()
+    model.eval()
+    ids, length = model.encode_with_length(wave)
+    recon = model.decode(ids)
+    rec = model.normalize(torch.as_tensor(np.concatenate([recon.pose, recon.trans], 1)[:length], dtype=torch.float32))
+    ref = model.normalize(torch.as_tensor(motion_to_features(wave)))
+    final = float((rec - ref).abs().mean())
+    mean_baseline = float(ref.abs().mean())  # the error of always predicting the mean pose
+    print(f"normalized L1: initial {initial:.4f}, mean-pose {mean_baseline:.4f}, after 300 steps {final:.4f}")
+    assert final < 0.3 * initial and final < 0.4 * mean_baseline, (initial, mean_baseline, final)
+
+
+def test_save_load_gives_identical_outputs(tmp_path):
+    model = tiny_model(motions=[random_motion(64)])
+    model.train()
+    model(model.normalize(torch.as_tensor(motion_to_features(random_motion(64)))[None]))
+    model.eval()
+    model.save_pretrained(tmp_path / "tok")
+    model.save_pretrained(tmp_path / "tok")  # overwriting an existing folder works
+    assert sorted(p.name for p in (tmp_path / "tok").iterdir()) == ["config.json", "model.safetensors"]
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]
+    loaded = MotionVQVAE.from_pretrained(tmp_path / "tok")
+    assert loaded.config == model.config
+    motion = random_motion(37, seed=5)
+    ids = model.encode(motion)
+    np.testing.assert_array_equal(ids, loaded.encode(motion))
+    np.testing.assert_array_equal(model.decode(ids).pose, loaded.decode(ids).pose)
+    np.testing.assert_array_equal(model.normalizer.std, loaded.normalizer.std)
+    assert TokenizerConfig.from_dict(json.loads(json.dumps(model.config.to_dict()))) == model.config
+
+
+def test_bad_folders_are_one_line_value_errors(tmp_path):
+    model = tiny_model()
+    with pytest.raises(ValueError, match="no config.json"):
+        MotionVQVAE.from_pretrained(tmp_path / "missing")
+    model.save_pretrained(tmp_path / "tok")
+    config = tmp_path / "tok" / "config.json"
+    good = config.read_text()
+    config.write_text("{not json")
+    with pytest.raises(ValueError, match="invalid JSON"):
+        MotionVQVAE.from_pretrained(tmp_path / "tok")
+    doc = json.loads(good)
+    doc["config"]["width"] = -3
+    config.write_text(json.dumps(doc))
+    with pytest.raises(ValueError, match="width"):
+        MotionVQVAE.from_pretrained(tmp_path / "tok")
+    doc = json.loads(good)
+    doc["config"]["width"] = 48  # valid config, but the weights were saved for width 32
+    config.write_text(json.dumps(doc))
+    with pytest.raises(ValueError, match="has shape") as info:
+        MotionVQVAE.from_pretrained(tmp_path / "tok")
+    assert "\n" not in str(info.value)
+    config.write_text(good)
+    (tmp_path / "tok" / "model.safetensors").write_bytes(b"\x00garbage")
+    with pytest.raises(ValueError, match="unreadable"):
+        MotionVQVAE.from_pretrained(tmp_path / "tok")
