@@ -60,8 +60,17 @@ def cmd_train(args: argparse.Namespace) -> int:
     from agents.torchrl.run_dir import RunLock, check_new_run, clean_temporary_files
     from agents.torchrl.train import CHECKPOINT_NAME, TrainConfig, Trainer, TrainingInterrupted
 
+    overrides = _train_overrides(args)
     try:
-        config = TrainConfig(**_train_overrides(args))
+        if args.resume:
+            # Resume exactly: what the command line does not say comes from the run, not the defaults.
+            from agents.torchrl.checkpoint_io import load_checkpoint
+
+            out_dir = Path(overrides.get("out_dir", TrainConfig().out_dir))
+            saved = load_checkpoint(out_dir / CHECKPOINT_NAME)["config"]
+            config = dataclasses.replace(TrainConfig.from_saved(saved), **overrides)
+        else:
+            config = TrainConfig(**overrides)
     except (TypeError, ValueError) as error:
         raise env_cli.CLIError(str(error)) from error
     with RunLock(config.out_dir):

@@ -132,6 +132,18 @@ class TrainConfig:
         if (self.num_envs * self.steps_per_env) % self.minibatches:
             raise ValueError("num_envs * steps_per_env must be divisible by minibatches")
 
+    @classmethod
+    def from_saved(cls, saved: dict) -> TrainConfig:
+        """The config a checkpoint recorded (``dataclasses.asdict`` form); fields newer than the
+        checkpoint keep their defaults, fields this version no longer has are dropped."""
+        names = {f.name for f in dataclasses.fields(cls)}
+        values = {k: tuple(v) if isinstance(v, list) else v for k, v in saved.items() if k in names}
+        if isinstance(values.get("model"), dict):
+            model_names = {f.name for f in dataclasses.fields(ModelConfig)}
+            values["model"] = ModelConfig(**{k: tuple(v) if isinstance(v, list) else v
+                                             for k, v in values["model"].items() if k in model_names})
+        return cls(**values)
+
     def env_config(self) -> TrackingEnvConfig:
         base = TrackingEnvConfig(
             motions=self.motions, strict_motions=self.strict_motions,

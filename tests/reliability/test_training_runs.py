@@ -150,3 +150,22 @@ def test_companions_that_lag_the_checkpoint_are_rewritten(tmp_path):
     resumed.close()
     assert load_checkpoint(run / POLICY_NAME)["iteration"] == 2
     assert len(json.loads((run / HISTORY_NAME).read_text())) == 2
+
+
+def test_resume_keeps_the_runs_settings_not_the_defaults(tmp_path, capsys):
+    # Issue 10, defect 1: a resume that repeats none of the run's settings used to fall back to 64 envs,
+    # 24 steps and 5 epochs.
+    run = tmp_path / "run"
+    code, err = _train(capsys, "--out-dir", str(run), "--iterations", "1", *TINY, "--learning-rate", "0.0005")
+    assert code == 0, err
+    code, err = _train(capsys, "--out-dir", str(run), "--iterations", "2", "--resume")
+    assert code == 0, err
+    state = load_checkpoint(run / CHECKPOINT_NAME)
+    config = state["config"]
+    assert state["iteration"] == 2
+    assert (config["num_envs"], config["steps_per_env"], config["epochs"], config["minibatches"]) == (2, 4, 1, 1)
+    assert config["learning_rate"] == 0.0005 and state["config_changes"] == []
+    code, err = _train(capsys, "--out-dir", str(run), "--iterations", "3", "--resume", "--epochs", "2")
+    assert code == 0, err
+    changes = load_checkpoint(run / CHECKPOINT_NAME)["config_changes"]
+    assert changes == [{"iteration": 2, "changes": {"epochs": [1, 2]}}]  # a setting given is applied and recorded
