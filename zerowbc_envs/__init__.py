@@ -17,12 +17,14 @@ __version__ = "0.1.0"
 
 TRACKING_ENV_ID = "ZeroWBC/G1InteractiveTracking-v0"
 
+# No max_episode_steps: the env truncates itself at its config's episode_length_s (and at the clip's
+# end). A registered TimeLimit would cut longer episodes at the default's 500 steps, before the
+# env's own truncation could report the episode to the curriculum.
 if TRACKING_ENV_ID not in gym.registry:
     gym.register(
         id=TRACKING_ENV_ID,
         entry_point="zerowbc_envs.tasks.tracking.env:G1InteractiveTrackingEnv",
         vector_entry_point="zerowbc_envs.tasks.tracking.vector_env:G1InteractiveTrackingVectorEnv",
-        max_episode_steps=TrackingEnvConfig().max_episode_steps,
     )
 
 __all__ = ["TRACKING_ENV_ID", "TrackingEnvConfig"]

@@ -153,8 +153,7 @@ def make_env(library: MotionLibrary, size: tuple[int, int], episode_length_s: fl
     """The tracking env (the config of ``variant``) in ``rgb_array`` mode, starting exactly on the reference."""
     config = dataclasses.replace(ablation(variant), reset_noise=ResetNoiseConfig(scale=0.0), render_size=size,
                                  episode_length_s=episode_length_s)
-    return gym.make(TRACKING_ENV_ID, config=config, motions=library, render_mode="rgb_array",
-                    max_episode_steps=config.max_episode_steps)
+    return gym.make(TRACKING_ENV_ID, config=config, motions=library, render_mode="rgb_array")
 
 
 # ---------------------------------------------------------------------------- policies

@@ -122,3 +122,31 @@ def test_vector_env_reports_unstable_physics():
         assert info["termination"]["physics_unstable"].tolist() == [False, True]
     finally:
         envs.close()
+
+
+def test_a_20_s_episode_is_truncated_by_the_env_not_a_500_step_time_limit():
+    # Issue 10, defect 3: gym.make wrapped the env in a TimeLimit of 500 steps whatever the config said.
+    from zerowbc_envs.motion.kinematics import clip_from_joint_angles
+    from zerowbc_envs.robots.g1_data import default_joint_pos
+    from zerowbc_envs.tasks.tracking.config import ResetNoiseConfig
+
+    frames = 30 * 50 + 1  # a 30 s standing clip at 50 fps
+    clip = clip_from_joint_angles(50.0, np.tile(default_joint_pos(), (frames, 1)),
+                                  np.tile([0.0, 0.0, 0.79], (frames, 1)), np.tile([1.0, 0, 0, 0], (frames, 1)),
+                                  name="long_stand")
+    config = TrackingEnvConfig(episode_length_s=20.0, terminations=TerminationConfig(enabled=False),
+                               reset_noise=ResetNoiseConfig(scale=0.0))
+    env = gym.make(ENV_ID, config=config, motions=[clip])
+    try:
+        assert env.spec.max_episode_steps is None
+        env.reset(seed=0, options={"clip": 0, "start_frame": 0})
+        steps = 0
+        while steps < 1200:
+            _, _, terminated, truncated, info = env.step(env.unwrapped.reference_action())
+            steps += 1
+            if terminated or truncated:
+                break
+        assert truncated and not terminated and steps == 1000  # 20 s at 50 Hz
+        assert info["motion_episode"]["termination"] == "time_limit"
+    finally:
+        env.close()

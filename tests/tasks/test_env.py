@@ -39,7 +39,8 @@ def clips():
 
 def test_registered_with_gymnasium():
     env = gym.make(zerowbc_envs.TRACKING_ENV_ID)
-    assert env.spec.max_episode_steps == 500
+    assert env.spec.max_episode_steps is None  # the env truncates itself at episode_length_s
+    assert env.unwrapped.core.max_episode_steps == 500
     assert isinstance(env.unwrapped, G1InteractiveTrackingEnv)
     obs, info = env.reset(seed=1)
     assert obs["policy"].shape == (880,) and obs["policy"].dtype == np.float32
