@@ -97,7 +97,8 @@ def test_step_after_the_end_needs_reset(fresh_env):
     env.step(unwrapped.reference_action())  # fine again
 
 
-def test_diverging_physics_terminates_with_its_reason(fresh_env):
+def test_diverging_physics_terminates_with_its_reason(fresh_env, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)  # MuJoCo writes its warning to MUJOCO_LOG.TXT in the working directory
     env = fresh_env
     env.reset(seed=0, options={"clip": "stand", "start_frame": 0})
     data = env.unwrapped.core.physics.datas[0]
@@ -111,7 +112,8 @@ def test_diverging_physics_terminates_with_its_reason(fresh_env):
     assert not terminated  # cleared by the reset
 
 
-def test_vector_env_reports_unstable_physics():
+def test_vector_env_reports_unstable_physics(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
     envs = gym.make_vec(ENV_ID, num_envs=2, vectorization_mode="vector_entry_point")
     try:
         envs.reset(seed=0)
