@@ -27,8 +27,11 @@ COLUMNS = ("reward", "episode_length", "success_rate", "mpjpe", "mpipe", "action
 PLOTTED = ("reward", "episode_length", "mpjpe", "mpipe")
 
 
-def read_run(run: Path) -> tuple[list[dict], int, list[dict]]:
-    """(history, env steps per iteration, settings changed on resume) of a run folder."""
+BATCH_FIELDS = ("num_envs", "steps_per_env")
+
+
+def read_run(run: Path) -> tuple[list[dict], dict, list[dict]]:
+    """(history, final config, settings changed on resume) of a run folder."""
     from agents.torchrl.checkpoint_io import load_checkpoint
 
     history_file, checkpoint = run / "history.json", run / CHECKPOINT_NAME
@@ -37,17 +40,32 @@ def read_run(run: Path) -> tuple[list[dict], int, list[dict]]:
     state = load_checkpoint(checkpoint, CHECKPOINT_FORMAT)
     config = {**TrainConfig().__dict__, **state["config"]}
     history = json.loads(history_file.read_text()) if history_file.is_file() else state["history"]
-    return history, int(config["num_envs"]) * int(config["steps_per_env"]), state.get("config_changes", [])
+    return history, config, state.get("config_changes", [])
+
+
+def batch_size_at(iteration: int, config: dict, changes: list[dict]) -> int:
+    """Env steps of iteration ``iteration`` (1-based): the final batch, unless a later resume changed it.
+
+    A change recorded at iteration i (``{field: [before, after]}``) means iterations up to i ran with
+    ``before``; the earliest such change after ``iteration`` holds the value it ran with.
+    """
+    values = {name: int(config[name]) for name in BATCH_FIELDS}
+    for change in sorted(changes, key=lambda c: c["iteration"], reverse=True):
+        if iteration <= change["iteration"]:
+            for name in BATCH_FIELDS:
+                if name in change["changes"]:
+                    values[name] = int(change["changes"][name][0])
+    return values["num_envs"] * values["steps_per_env"]
 
 
 def chain_rows(runs: list[Path]) -> list[dict]:
     rows, iteration, steps = [], 0, 0
     for stage, run in enumerate(runs, start=1):
-        history, per_iteration, changes = read_run(run)
+        history, config, changes = read_run(run)
         changed_at = {change["iteration"] + 1: change["changes"] for change in changes}
-        for entry in history:
+        for n, entry in enumerate(history, start=1):
             iteration += 1
-            steps += per_iteration
+            steps += batch_size_at(int(entry.get("iteration", n)), config, changes)
             changed = changed_at.get(entry.get("iteration"))
             rows.append({"stage": stage, "run": run.name, "iteration": iteration, "env_steps": steps,
                          **{k: entry.get(k, float("nan")) for k in COLUMNS},
