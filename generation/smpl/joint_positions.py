@@ -63,6 +63,7 @@ from generation.smpl.name_maps import (
     read_json,
 )
 from zerowbc_envs.utils.atomic import atomic_write
+from zerowbc_envs.utils.npz import read_npy_header
 
 logger = logging.getLogger(__name__)
 
@@ -96,11 +97,7 @@ def _sidecar(path: Path, required: bool) -> dict[str, Any]:
 def _header(handle: BinaryIO, where: str, key: str) -> tuple[tuple[int, ...], np.dtype]:
     """The shape and dtype of the ``.npy`` stream at ``handle``, read without reading its data."""
     try:
-        version = np.lib.format.read_magic(handle)
-        reader = {(1, 0): np.lib.format.read_array_header_1_0, (2, 0): np.lib.format.read_array_header_2_0}
-        if version not in reader:
-            raise ValueError(f"unsupported .npy format version {version}")
-        shape, _, dtype = reader[version](handle)
+        shape, dtype = read_npy_header(handle)
     except (ValueError, OSError, EOFError, zipfile.BadZipFile, zlib.error) as error:
         raise _fail(where, f"field {key!r} is not a readable array ({error})") from None
     return shape, dtype

@@ -10,6 +10,7 @@ from __future__ import annotations
 import os
 import zipfile
 from pathlib import Path
+from typing import BinaryIO
 
 import numpy as np
 
@@ -21,19 +22,24 @@ class NpzSizeError(ValueError):
     """An archive whose arrays declare more memory than allowed."""
 
 
+def read_npy_header(handle: BinaryIO) -> tuple[tuple[int, ...], np.dtype]:
+    """Shape and dtype of the ``.npy`` stream at ``handle``, read without its data (ValueError if unknown)."""
+    version = np.lib.format.read_magic(handle)
+    readers = {(1, 0): np.lib.format.read_array_header_1_0, (2, 0): np.lib.format.read_array_header_2_0}
+    if version not in readers:
+        raise ValueError(f"unsupported .npy format version {version}")
+    shape, _, dtype = readers[version](handle)
+    return tuple(int(n) for n in shape), np.dtype(dtype)
+
+
 def declared_arrays(path: str | os.PathLike) -> dict[str, tuple[tuple[int, ...], np.dtype]]:
     """``{name: (shape, dtype)}`` of every ``.npy`` member, from the headers alone."""
     out = {}
     with zipfile.ZipFile(path) as archive:
         for info in archive.infolist():
-            if not info.filename.endswith(".npy"):
-                continue
-            with archive.open(info) as handle:
-                version = np.lib.format.read_magic(handle)
-                read = (np.lib.format.read_array_header_1_0 if version == (1, 0)
-                        else np.lib.format.read_array_header_2_0)
-                shape, _, dtype = read(handle)
-            out[info.filename[: -len(".npy")]] = (tuple(int(n) for n in shape), np.dtype(dtype))
+            if info.filename.endswith(".npy"):
+                with archive.open(info) as handle:
+                    out[info.filename[: -len(".npy")]] = read_npy_header(handle)
     return out
 
 
