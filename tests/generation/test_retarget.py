@@ -15,7 +15,8 @@ import pytest
 
 from generation.retarget import mapping
 from generation.retarget.cli import main as cli_main
-from generation.retarget.ik import Retargeter, RetargetError, clean_contacts, estimate_orientations
+from generation.retarget.human import RetargetError, estimate_orientations
+from generation.retarget.ik import Retargeter, clean_contacts
 from generation.retarget.mapping import INTERACTION_KEYS, RetargetConfig
 from generation.retarget.report import format_markdown, quality_report
 from generation.smpl import skeleton
