@@ -40,6 +40,21 @@ from scipy.ndimage import gaussian_filter1d, maximum_filter1d
 
 from generation.data import quality
 from generation.data.instructions import instruction, paraphrases
+from generation.data.paths import (
+    Path,
+    axis_rotation,
+    keyframes,
+    minjerk,
+    plan_detour,
+    plan_path,
+    planar,
+    rot_x,
+    rot_y,
+    rot_z,
+    two_link_ik,
+    unit,
+    wrap,
+)
 from generation.data.scene import Pose2D, Scene
 from generation.smpl import skeleton
 from generation.smpl.motion import Y_UP_TO_Z_UP, SMPLMotion
@@ -85,239 +100,6 @@ def _chain_max(upper: np.ndarray, lower: np.ndarray, hinge: np.ndarray) -> float
 
 LEG_LENGTH = np.array([_chain_max(_REST[KNEE[s]], _REST[ANKLE[s]], KNEE_HINGE) for s in range(2)])
 ARM_LENGTH = np.array([_chain_max(_REST[ELBOW[s]], _REST[WRIST[s]], ELBOW_HINGE[s]) for s in range(2)])
-
-
-# --------------------------------------------------------------------------------------------
-# Small math helpers.
-def _rot_x(a: np.ndarray) -> np.ndarray:
-    return _principal_rotation(a, 1, 2)
-
-
-def _rot_y(a: np.ndarray) -> np.ndarray:
-    return _principal_rotation(a, 2, 0)
-
-
-def _rot_z(a: np.ndarray) -> np.ndarray:
-    return _principal_rotation(a, 0, 1)
-
-
-def _principal_rotation(angle: np.ndarray, i: int, j: int) -> np.ndarray:
-    """Rotations (..., 3, 3) by ``angle`` in the plane of axes i -> j (about the third, right-handed)."""
-    angle = np.asarray(angle, dtype=float)
-    c, s = np.cos(angle), np.sin(angle)
-    out = np.zeros(angle.shape + (3, 3))
-    k = 3 - i - j
-    out[..., k, k] = 1.0
-    out[..., i, i] = c
-    out[..., j, j] = c
-    out[..., i, j] = -s
-    out[..., j, i] = s
-    return out
-
-
-_EYE3 = np.eye(3)
-
-
-def _axis_rotation(axis: np.ndarray, angle: np.ndarray) -> np.ndarray:
-    """Rotations (..., 3, 3) by ``angle`` about one fixed unit ``axis`` (Rodrigues)."""
-    k = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
-    angle = np.asarray(angle, dtype=float)[..., None, None]
-    return _EYE3 + np.sin(angle) * k + (1 - np.cos(angle)) * (k @ k)
-
-
-def _unit(v: np.ndarray) -> np.ndarray:
-    return v / np.maximum(np.linalg.norm(v, axis=-1, keepdims=True), 1e-12)
-
-
-def _wrap(a: np.ndarray | float) -> np.ndarray | float:
-    return (np.asarray(a) + np.pi) % (2 * np.pi) - np.pi
-
-
-def minjerk(u: np.ndarray) -> np.ndarray:
-    """Minimum-jerk blend 10u^3 - 15u^4 + 6u^5 of u clipped to [0, 1]."""
-    u = np.clip(u, 0.0, 1.0)
-    return u**3 * (10 - 15 * u + 6 * u**2)
-
-
-def _planar(heading: np.ndarray, rel: np.ndarray) -> np.ndarray:
-    """Heading-frame vectors (fwd, left, up) (..., 3) to world (rotation about z)."""
-    heading = np.asarray(heading, dtype=float)
-    rel = np.broadcast_to(rel, np.broadcast_shapes(np.shape(rel), heading.shape + (3,)))
-    return rot.rotate_z(rel, heading)
-
-
-def _keys(times: list[float] | np.ndarray, values: list | np.ndarray, t: np.ndarray) -> np.ndarray:
-    """Monotone cubic (PCHIP) interpolation of keyframes, held constant outside them."""
-    times = np.asarray(times, dtype=float)
-    values = np.asarray(values, dtype=float)
-    order = np.argsort(times, kind="stable")
-    times, values = times[order], values[order]
-    keep = np.concatenate(([True], np.diff(times) > 1e-9))
-    times, values = times[keep], values[keep]
-    if len(times) == 1:
-        return np.broadcast_to(values[0], t.shape + values.shape[1:]).copy()
-    return pchip(times, values, np.clip(t, times[0], times[-1]))
-
-
-def pchip(x: np.ndarray, y: np.ndarray, xi: np.ndarray) -> np.ndarray:
-    """scipy's ``PchipInterpolator(x, y, axis=0)(xi)`` for increasing ``x`` (N,), ``y`` (N, ...), ``xi`` in range.
-
-    The same Fritsch-Butland derivatives and one-sided end slopes, evaluated directly: scipy's
-    input checks and set-up cost about four times the arithmetic for the few keys used here.
-    """
-    shape = y.shape[1:]
-    y = y.reshape(len(x), -1)
-    h = np.diff(x)[:, None]
-    m = np.diff(y, axis=0) / h
-    if len(x) == 2:
-        d = np.concatenate((m, m))
-    else:
-        d = np.zeros_like(y)
-        sign = np.sign(m)
-        flat = (sign[1:] != sign[:-1]) | (m[1:] == 0) | (m[:-1] == 0)
-        w1, w2 = 2 * h[1:] + h[:-1], h[1:] + 2 * h[:-1]
-        with np.errstate(divide="ignore", invalid="ignore"):
-            mean = (w1 / m[:-1] + w2 / m[1:]) / (w1 + w2)
-            d[1:-1] = np.where(flat, 0.0, 1.0 / mean)
-        d[0] = _pchip_end(h[0], h[1], m[0], m[1])
-        d[-1] = _pchip_end(h[-1], h[-2], m[-1], m[-2])
-    k = np.clip(np.searchsorted(x, xi, side="right") - 1, 0, len(x) - 2)
-    dx = h[k]
-    u = (xi - x[k])[:, None]
-    t = (d[k] + d[k + 1] - 2 * m[k]) / dx
-    c0, c1 = t / dx, (m[k] - d[k]) / dx - t
-    out = ((c0 * u + c1) * u + d[k]) * u + y[k]
-    return out.reshape(np.shape(xi) + shape)
-
-
-def _pchip_end(h0: np.ndarray, h1: np.ndarray, m0: np.ndarray, m1: np.ndarray) -> np.ndarray:
-    """One-sided three-point end slope, kept shape-preserving (scipy's ``_edge_case``)."""
-    d = ((2 * h0 + h1) * m0 - h0 * m1) / (h0 + h1)
-    d = np.where(np.sign(d) != np.sign(m0), 0.0, d)
-    return np.where((np.sign(m0) != np.sign(m1)) & (np.abs(d) > 3 * np.abs(m0)), 3 * m0, d)
-
-
-def _frame(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Orthonormal frames (..., 3, 3) with columns: a, b made orthogonal to a, their cross product."""
-    e1 = _unit(a)
-    e2 = _unit(b - np.sum(b * e1, axis=-1, keepdims=True) * e1)
-    return np.stack((e1, e2, np.cross(e1, e2)), axis=-1)
-
-
-def two_link_ik(upper: np.ndarray, lower: np.ndarray, hinge: np.ndarray, target: np.ndarray,
-                pole: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Analytic two-link IK in the parent frame of the chain's root joint.
-
-    upper, lower: (3,) rest offsets root->middle and middle->end; hinge: (3,) unit axis of the
-    middle joint in the upper link's frame, positive rotation = flexion. target: (T, 3) end
-    position relative to the root joint; pole: (T, 3) direction the middle joint should point to.
-    Returns the root joint's rotation (T, 3, 3) and the hinge angle (T,) (clamped to >= 0, the
-    chain straight when the target is out of reach).
-    """
-    w_par = (lower @ hinge) * hinge
-    w_perp = lower - w_par
-    p, q = upper @ w_perp, upper @ np.cross(hinge, w_perp)
-    m, phi = np.hypot(p, q), np.arctan2(q, p)
-    dist2 = np.sum(target * target, axis=-1)
-    want = (dist2 - upper @ upper - lower @ lower) / 2 - upper @ w_par
-    theta = np.maximum(phi + np.arccos(np.clip(want / m, -1.0, 1.0)), 0.0)
-    bent = upper + np.einsum("tij,j->ti", _axis_rotation(hinge, theta), lower)
-    hinge_target = np.cross(pole, target)
-    fallback = np.linalg.norm(hinge_target, axis=-1) < 1e-9
-    hinge_target[fallback] = hinge
-    rotation = _frame(target, hinge_target) @ np.swapaxes(_frame(bent, np.broadcast_to(hinge, bent.shape)), -1, -2)
-    return rotation, theta
-
-
-# --------------------------------------------------------------------------------------------
-# Paths.
-class Path:
-    """A planar curve resampled every centimetre of arc length; heading unwrapped along it."""
-
-    def __init__(self, points: np.ndarray, tangents: np.ndarray | None = None) -> None:
-        """``points`` (N, 2) densely along the curve; ``tangents`` (N, 2) its derivative there (estimated
-        from the points when None)."""
-        points = np.asarray(points, dtype=float)
-        if tangents is None:
-            tangents = np.gradient(points, axis=0)
-        seg = np.linalg.norm(np.diff(points, axis=0), axis=1)
-        keep = np.concatenate(([True], seg > 1e-9))
-        points, tangents = points[keep], np.asarray(tangents, dtype=float)[keep]
-        s = np.concatenate(([0.0], np.cumsum(np.linalg.norm(np.diff(points, axis=0), axis=1))))
-        self.length = float(s[-1])
-        count = max(2, int(np.ceil(self.length / 0.01)) + 1)
-        self.s = np.linspace(0.0, self.length, count)
-        self.xy = np.stack([np.interp(self.s, s, points[:, i]) for i in range(2)], axis=1)
-        headings = np.unwrap(np.arctan2(tangents[:, 1], tangents[:, 0]))
-        self.headings = np.interp(self.s, s, headings)
-
-    def point(self, s: np.ndarray) -> np.ndarray:
-        s = np.asarray(s, dtype=float)
-        return np.stack([np.interp(s, self.s, self.xy[:, i]) for i in range(2)], axis=-1)
-
-    def heading(self, s: np.ndarray) -> np.ndarray:
-        return np.interp(np.asarray(s, dtype=float), self.s, self.headings)
-
-    def left(self, s: np.ndarray) -> np.ndarray:
-        h = self.heading(s)
-        return np.stack((-np.sin(h), np.cos(h)), axis=-1)
-
-    def forward(self, s: np.ndarray) -> np.ndarray:
-        h = self.heading(s)
-        return np.stack((np.cos(h), np.sin(h)), axis=-1)
-
-    def distance_to(self, xy: np.ndarray) -> float:
-        return float(np.min(np.linalg.norm(self.xy - np.asarray(xy), axis=1)))
-
-
-def hermite_path(points: list[np.ndarray], headings: list[float | None], stiffness: float = 1.0) -> Path:
-    """Cubic Hermite curve through ``points`` with unit tangents along ``headings`` (None: Catmull-Rom)."""
-    pts = [np.asarray(p, dtype=float) for p in points]
-    dirs = []
-    for i, h in enumerate(headings):
-        if h is None:
-            d = pts[min(i + 1, len(pts) - 1)] - pts[max(i - 1, 0)]
-            dirs.append(_unit(d))
-        else:
-            dirs.append(np.array([np.cos(h), np.sin(h)]))
-    u = np.linspace(0.0, 1.0, 400)[:, None]
-    h00, h10, h01, h11 = 2 * u**3 - 3 * u**2 + 1, u**3 - 2 * u**2 + u, -2 * u**3 + 3 * u**2, u**3 - u**2
-    d00, d10, d01, d11 = 6 * u**2 - 6 * u, 3 * u**2 - 4 * u + 1, -6 * u**2 + 6 * u, 3 * u**2 - 2 * u
-    curve, slope = [pts[0][None]], [dirs[0][None]]
-    for i in range(len(pts) - 1):
-        m = stiffness * np.linalg.norm(pts[i + 1] - pts[i])
-        curve.append((h00 * pts[i] + h10 * m * dirs[i] + h01 * pts[i + 1] + h11 * m * dirs[i + 1])[1:])
-        slope.append((d00 * pts[i] + d10 * m * dirs[i] + d01 * pts[i + 1] + d11 * m * dirs[i + 1])[1:])
-    return Path(np.concatenate(curve), np.concatenate(slope))
-
-
-def plan_path(start_xy: np.ndarray, start_heading: float, goal_xy: np.ndarray, goal_heading: float | None = None,
-              ) -> Path:
-    """A smooth path leaving along the current heading and arriving at the goal along ``goal_heading``
-    (the chord direction when None)."""
-    chord = np.asarray(goal_xy, dtype=float) - np.asarray(start_xy, dtype=float)
-    if goal_heading is None:
-        goal_heading = float(np.arctan2(chord[1], chord[0]))
-    return hermite_path([start_xy, goal_xy], [start_heading, goal_heading], stiffness=1.0)
-
-
-def plan_detour(start_xy: np.ndarray, start_heading: float, goal_xy: np.ndarray, obstacle_xy: np.ndarray,
-                radius: float, clearance: float, side: float) -> Path:
-    """A path to the goal that passes the obstacle (a disc of ``radius``) on ``side`` (+1 left of the
-    start-goal line, -1 right) with at least ``clearance`` between the path and the disc."""
-    start_xy, goal_xy, obstacle_xy = (np.asarray(v, dtype=float) for v in (start_xy, goal_xy, obstacle_xy))
-    line = _unit(goal_xy - start_xy)
-    normal = np.array([-line[1], line[0]]) * side
-    line_heading = float(np.arctan2(line[1], line[0]))
-    offset = radius + clearance
-    for _ in range(8):
-        via = obstacle_xy + normal * offset
-        path = hermite_path([start_xy, via, goal_xy], [start_heading, line_heading, line_heading], stiffness=0.9)
-        gap = path.distance_to(obstacle_xy) - radius
-        if gap >= clearance - 1e-3:
-            return path
-        offset += clearance - gap + 0.02
-    return path
 
 
 # --------------------------------------------------------------------------------------------
@@ -441,13 +223,13 @@ def stance(center: np.ndarray, heading: float, half_width: float) -> np.ndarray:
     out = np.zeros((2, 3))
     for side in range(2):
         rel = np.array([-ANKLE_BACK, SIDE[side] * half_width, 0.0])
-        out[side] = np.append(np.asarray(center, dtype=float)[:2], ANKLE_SOLE[side]) + _planar(heading, rel)
+        out[side] = np.append(np.asarray(center, dtype=float)[:2], ANKLE_SOLE[side]) + planar(heading, rel)
     return out
 
 
 def _toe_offset(side: int, yaw: np.ndarray, pitch: np.ndarray) -> np.ndarray:
     """World vector ankle -> foot joint for a foot at ``yaw`` pitched toe-down by ``pitch``."""
-    return (_rot_z(yaw) @ Y_UP_TO_Z_UP @ _rot_x(pitch)) @ _REST[TOE[side]]
+    return (rot_z(yaw) @ Y_UP_TO_Z_UP @ rot_x(pitch)) @ _REST[TOE[side]]
 
 
 def heel_off(data: dict[str, np.ndarray], t: np.ndarray, side: int, t_start: float, t_end: float,
@@ -482,7 +264,7 @@ def _swing_foot(data: dict[str, np.ndarray], t: np.ndarray, side: int, t_lift: f
         heel_off(data, t, side, t_lift - heel_time, t_lift, heel)
         start = start + _toe_offset(side, start_yaw, 0.0) - _toe_offset(side, start_yaw, heel)
         start_pitch = heel
-    target_yaw = start_yaw + _wrap(target_yaw - start_yaw)
+    target_yaw = start_yaw + wrap(target_yaw - start_yaw)
     u = (t - t_lift) / (t_land - t_lift)
     moving = u > 0
     w = minjerk(u[moving])
@@ -508,7 +290,7 @@ def stand(tl: Timeline, seconds: float, sway: float = 0.008, look: float = 0.0, 
         phase = rng.uniform(0, 2 * np.pi)
         period = rng.uniform(2.5, 4.5)
         lateral = sway * np.sin(2 * np.pi * t / period + phase) * envelope
-        data["pelvis"][:, :2] += _planar(data["heading"], np.stack((0 * t, lateral, 0 * t), -1))[:, :2]
+        data["pelvis"][:, :2] += planar(data["heading"], np.stack((0 * t, lateral, 0 * t), -1))[:, :2]
     if breathe:
         data["spine_flex"] += np.deg2rad(1.0) * np.sin(2 * np.pi * t / rng.uniform(3.0, 4.5)) * envelope
     if look:
@@ -571,12 +353,12 @@ def walk(tl: Timeline, path: Path, end: str = "close", support: int | None = Non
     else:
         key_t.append(t_end)
         key_s.append(key_s[-1] + 0.5 * double * step / period)
-    progress = _keys(key_t, key_s, t)
+    progress = keyframes(key_t, key_s, t)
 
     # Feet: each swing starts with a heel rise scaled by how far the foot trails the pelvis at lift-off.
     foot_s = [0.0, 0.0]
     for side, s, t_lift in falls:
-        trailing = float(_keys(key_t, key_s, np.array([t_lift]))[0]) - foot_s[side]
+        trailing = float(keyframes(key_t, key_s, np.array([t_lift]))[0]) - foot_s[side]
         heel = np.deg2rad(50.0) * float(np.clip((trailing - 0.05) / 0.3, 0.0, 1.0))
         target = _foot_on_path(path, s, side, style.half_width)
         _swing_foot(data, t, side, t_lift, t_lift + swing, target, float(path.heading(s) + offset), style.clearance,
@@ -600,13 +382,13 @@ def walk(tl: Timeline, path: Path, end: str = "close", support: int | None = Non
     for keys_t, keys_v in ((sway_t, sway_v), (yaw_t, yaw_v), (roll_t, roll_v)):
         keys_t.append(t_end)
         keys_v.append(0.0)
-    lateral = _keys(sway_t, sway_v, t)
+    lateral = keyframes(sway_t, sway_v, t)
     data["pelvis"][:, :2] = path.point(progress) + lateral[:, None] * path.left(progress)
     data["heading"] = path.heading(progress) + offset
     speed = np.gradient(progress, 1.0 / tl.fps) / (step / period)
     envelope = np.clip(speed, 0.0, 1.0)
-    data["yaw_osc"] = _keys(yaw_t, yaw_v, t)
-    data["roll"] = _keys(roll_t, roll_v, t)
+    data["yaw_osc"] = keyframes(yaw_t, yaw_v, t)
+    data["roll"] = keyframes(roll_t, roll_v, t)
     data["pitch"] = data["pitch"] + lean * envelope
     data["spine_twist"] = -1.2 * data["yaw_osc"]
     data["spine_flex"] = data["spine_flex"] + np.deg2rad(2.0) * envelope
@@ -624,7 +406,7 @@ def turn(tl: Timeline, heading: float | None = None, delta: float | None = None,
     style = tl.style
     heading0 = float(tl.last("heading"))
     if delta is None:
-        delta = float(_wrap(heading - heading0))
+        delta = float(wrap(heading - heading0))
     if abs(delta) < 1e-3:
         return
     count = int(np.ceil(abs(delta) / step_angle))
@@ -650,8 +432,8 @@ def turn(tl: Timeline, heading: float | None = None, delta: float | None = None,
     sway_t.append(t_end)
     sway_v.append(0.0)
     data["heading"] = heading0 + data["foot_yaw"].mean(axis=1) - tl.last("foot_yaw").mean()
-    lateral = _keys(sway_t, sway_v, t)
-    data["pelvis"][:, :2] = center + _planar(data["heading"], np.stack((0 * t, lateral, 0 * t), -1))[:, :2]
+    lateral = keyframes(sway_t, sway_v, t)
+    data["pelvis"][:, :2] = center + planar(data["heading"], np.stack((0 * t, lateral, 0 * t), -1))[:, :2]
     tl.append(data)
 
 
@@ -666,14 +448,14 @@ def kick(tl: Timeline, ball: np.ndarray, radius: float, direction: float, foot: 
     start = tl.last("ankle")
     support_pos = start[support]
     toe_pitch = np.deg2rad(30.0)
-    toe_offset = (_rot_z(direction) @ Y_UP_TO_Z_UP @ _rot_x(toe_pitch)) @ _REST[TOE[foot]]
+    toe_offset = (rot_z(direction) @ Y_UP_TO_Z_UP @ rot_x(toe_pitch)) @ _REST[TOE[foot]]
     toe_contact = ball3 - fwd * (radius + 0.01)
     toe_contact[2] = max(0.065, 0.6 * radius)
     ball_floor = ball3 * np.array([1, 1, 0])
     along_support = float((support_pos - ball_floor) @ fwd)
     back_swing = ball_floor + fwd * (along_support - 0.32) + np.array([0, 0, 0.26])
     follow = ball_floor + fwd * 0.32 + np.array([0, 0, 0.30])
-    land = support_pos + _planar(direction, np.array([-0.18, -SIDE[support] * 2 * style.half_width, 0.0]))
+    land = support_pos + planar(direction, np.array([-0.18, -SIDE[support] * 2 * style.half_width, 0.0]))
     land[2] = ANKLE_SOLE[foot]
     key_t = np.array([0.0, 0.30, 0.50, 0.64, 1.15])
     keys = np.stack((start[foot], back_swing, toe_contact - toe_offset, follow, land))
@@ -691,26 +473,26 @@ def kick(tl: Timeline, ball: np.ndarray, radius: float, direction: float, foot: 
     data["foot_relax"][:, foot] = minjerk(t / 0.25) * (1 - minjerk((t - 0.75) / 0.35))
     data["foot_point"][:, foot] = np.deg2rad(25.0)
     start_yaw = float(tl.last("foot_yaw")[foot])
-    data["foot_yaw"][:, foot] = start_yaw + _wrap(direction - start_yaw) * minjerk(t / 0.4)
+    data["foot_yaw"][:, foot] = start_yaw + wrap(direction - start_yaw) * minjerk(t / 0.4)
     tl.events["kick_contact"] = tl.frames - 1 + int(round(0.50 * tl.fps))
 
     # Pelvis: over the support foot through the kick, leaning back a little, then centred again.
     pelvis0 = tl.last("pelvis")
-    over_support = support_pos[:2] + _planar(direction, np.array([ANKLE_BACK - 0.04, -SIDE[support] * 0.03, 0]))[:2]
+    over_support = support_pos[:2] + planar(direction, np.array([ANKLE_BACK - 0.04, -SIDE[support] * 0.03, 0]))[:2]
     final_center = 0.5 * (support_pos[:2] + land[:2]) + fwd[:2] * ANKLE_BACK
     key_pt = [0.0, 0.3, 0.55, 1.15, t_end]
     xy = np.stack((pelvis0[:2], over_support, over_support + 0.05 * fwd[:2], final_center, final_center))
     z = [pelvis0[2], style.stand_height - 0.03, style.stand_height - 0.04, style.stand_height, style.stand_height]
-    data["pelvis"] = np.concatenate((_keys(key_pt, xy, t), _keys(key_pt, z, t)[:, None]), axis=1)
+    data["pelvis"] = np.concatenate((keyframes(key_pt, xy, t), keyframes(key_pt, z, t)[:, None]), axis=1)
     heading0 = float(tl.last("heading"))
-    target_heading = heading0 + _wrap(direction - heading0)
+    target_heading = heading0 + wrap(direction - heading0)
     data["heading"] = heading0 + (target_heading - heading0) * minjerk(t / 0.5)
     spin = SIDE[foot] * np.deg2rad(-8.0)
-    data["yaw_osc"] = _keys([0.0, 0.3, 0.55, 1.15], [float(tl.last("yaw_osc")), -spin, spin, 0.0], t)
-    data["pitch"] = _keys([0.0, 0.5, 1.2], [float(tl.last("pitch")), np.deg2rad(-6.0), 0.0], t)
-    data["roll"] = _keys([0.0, 0.5, 1.2], [float(tl.last("roll")), SIDE[support] * np.deg2rad(3.0), 0.0], t)
+    data["yaw_osc"] = keyframes([0.0, 0.3, 0.55, 1.15], [float(tl.last("yaw_osc")), -spin, spin, 0.0], t)
+    data["pitch"] = keyframes([0.0, 0.5, 1.2], [float(tl.last("pitch")), np.deg2rad(-6.0), 0.0], t)
+    data["roll"] = keyframes([0.0, 0.5, 1.2], [float(tl.last("roll")), SIDE[support] * np.deg2rad(3.0), 0.0], t)
     data["spine_twist"] = -1.0 * data["yaw_osc"]
-    data["spine_flex"] = _keys([0.0, 0.5, 1.2], [float(tl.last("spine_flex")), np.deg2rad(4.0), 0.0], t)
+    data["spine_flex"] = keyframes([0.0, 0.5, 1.2], [float(tl.last("spine_flex")), np.deg2rad(4.0), 0.0], t)
     tl.append(data)
 
 
@@ -726,9 +508,9 @@ def sit_down(tl: Timeline, seat_xy: np.ndarray, pelvis_height: float, seconds: f
     down = np.array([0.0, 0.12, 0.85, 1.0])
     xy = p0[:2] + back[:, None] * (np.asarray(seat_xy) - p0[:2])
     z = p0[2] + down * (pelvis_height - p0[2])
-    data["pelvis"] = np.concatenate((_keys(times, xy, t), _keys(times, z, t)[:, None]), axis=1)
-    data["pitch"] = _keys(times, np.deg2rad([0.0, 22.0, 30.0, 4.0]) + tl.last("pitch") * np.array([1, 0, 0, 0]), t)
-    data["spine_flex"] = _keys(times, np.deg2rad([0.0, 12.0, 18.0, 6.0]) + tl.last("spine_flex") * np.array(
+    data["pelvis"] = np.concatenate((keyframes(times, xy, t), keyframes(times, z, t)[:, None]), axis=1)
+    data["pitch"] = keyframes(times, np.deg2rad([0.0, 22.0, 30.0, 4.0]) + tl.last("pitch") * np.array([1, 0, 0, 0]), t)
+    data["spine_flex"] = keyframes(times, np.deg2rad([0.0, 12.0, 18.0, 6.0]) + tl.last("spine_flex") * np.array(
         [1, 0, 0, 0]), t)
     tl.events["seated"] = tl.frames - 1 + n
     tl.append(data)
@@ -759,7 +541,7 @@ def _blend_to(tl: Timeline, seconds: float, values: dict[str, np.ndarray]) -> No
 # Arms.
 def _arm_rel_to_world(ctx: ArmContext, rel: np.ndarray, pole_rel: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     heading = ctx.channels["heading"][:, None]
-    return ctx.shoulder + _planar(heading, rel), _planar(heading, pole_rel)
+    return ctx.shoulder + planar(heading, rel), planar(heading, pole_rel)
 
 
 def natural_arms(style: BodyStyle) -> ArmMode:
@@ -790,9 +572,9 @@ def sitting_arms(ctx: ArmContext) -> tuple[np.ndarray, np.ndarray]:
 
 def box_arms(ctx: ArmContext) -> tuple[np.ndarray, np.ndarray]:
     """Wrists on the box's side faces, elbows out and down."""
-    targets = ctx.box_center[:, None] + _planar(ctx.box_heading[:, None], np.broadcast_to(ctx.grasp_local,
+    targets = ctx.box_center[:, None] + planar(ctx.box_heading[:, None], np.broadcast_to(ctx.grasp_local,
                                                                                        ctx.shoulder.shape))
-    poles = _planar(ctx.channels["heading"][:, None], np.array([[-0.7, 0.5, -1.0], [-0.7, -0.5, -1.0]]))
+    poles = planar(ctx.channels["heading"][:, None], np.array([[-0.7, 0.5, -1.0], [-0.7, -0.5, -1.0]]))
     return targets, poles
 
 
@@ -835,7 +617,7 @@ def wave_arm(side: int, t_start: float, rise: float, waving: float, lower: float
     lengths = (np.linalg.norm(_REST[ELBOW[side]]), np.linalg.norm(_REST[WRIST[side]]))
 
     def direction(angle: np.ndarray) -> np.ndarray:  # from straight down towards the side, a little forward
-        return _unit(np.stack((0.15 + 0 * angle, s * np.sin(angle), -np.cos(angle)), -1))
+        return unit(np.stack((0.15 + 0 * angle, s * np.sin(angle), -np.cos(angle)), -1))
 
     def mode(ctx: ArmContext) -> tuple[np.ndarray, np.ndarray]:
         targets, poles = base(ctx)
@@ -849,8 +631,8 @@ def wave_arm(side: int, t_start: float, rise: float, waving: float, lower: float
         hinge = np.broadcast_to(np.array([s, 0.0, 0.0]), rel.shape)  # bend in the frontal plane
         pole = np.cross(rel, hinge)  # makes the IK's hinge (pole x target) this axis
         heading = ctx.channels["heading"]
-        targets[:, side] = ctx.shoulder[:, side] + _planar(heading, rel)
-        poles[:, side] = _planar(heading, pole)
+        targets[:, side] = ctx.shoulder[:, side] + planar(heading, rel)
+        poles[:, side] = planar(heading, pole)
         return targets, poles
 
     return mode
@@ -859,7 +641,7 @@ def wave_arm(side: int, t_start: float, rise: float, waving: float, lower: float
 # --------------------------------------------------------------------------------------------
 # Solving the body.
 def _pelvis_rotation(ch: dict[str, np.ndarray]) -> np.ndarray:
-    return (_rot_z(ch["heading"] + ch["yaw_osc"]) @ Y_UP_TO_Z_UP @ _rot_x(ch["pitch"]) @ _rot_z(-ch["roll"]))
+    return (rot_z(ch["heading"] + ch["yaw_osc"]) @ Y_UP_TO_Z_UP @ rot_x(ch["pitch"]) @ rot_z(-ch["roll"]))
 
 
 def torso_forward_kinematics(ch: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -869,10 +651,10 @@ def torso_forward_kinematics(ch: dict[str, np.ndarray]) -> tuple[np.ndarray, np.
     local = np.broadcast_to(np.eye(3), (t, 22, 3, 3)).copy()
     local[:, 0] = _pelvis_rotation(ch)
     for joint, share in zip(SPINE, SPINE_SHARE, strict=True):
-        local[:, joint] = (_rot_x(ch["spine_flex"] * share) @ _rot_y(ch["spine_twist"] * share)
-                           @ _rot_z(-ch["spine_side"] * share))
+        local[:, joint] = (rot_x(ch["spine_flex"] * share) @ rot_y(ch["spine_twist"] * share)
+                           @ rot_z(-ch["spine_side"] * share))
     neck_pitch = ch["neck_pitch"] - 0.45 * (ch["pitch"] + ch["spine_flex"])
-    local[:, NECK] = _rot_x(neck_pitch) @ _rot_y(ch["neck_yaw"] - 0.5 * ch["spine_twist"])
+    local[:, NECK] = rot_x(neck_pitch) @ rot_y(ch["neck_yaw"] - 0.5 * ch["spine_twist"])
     glob, pos = _forward(local, ch["pelvis"])
     return local, glob, pos
 
@@ -954,7 +736,7 @@ def _arm_targets(ctx: ArmContext, schedule: list[tuple[int, int, ArmMode]]) -> t
             continue
         tgt, pol = mode(ctx)
         targets += w[:, None, None] * tgt
-        poles += w[:, None, None] * _unit(pol)
+        poles += w[:, None, None] * unit(pol)
     return targets, poles
 
 
@@ -996,12 +778,12 @@ def solve_body(tl: Timeline) -> SolvedBody:
         foot_fwd = np.stack((np.cos(ch["foot_yaw"][:, side]), np.sin(ch["foot_yaw"][:, side]), 0 * t), -1)
         pole = np.einsum("tji,tj->ti", r0, foot_fwd)
         hip_rot, knee = two_link_ik(_REST[KNEE[side]], _REST[ANKLE[side]], KNEE_HINGE, target, pole)
-        knee_rot = _axis_rotation(KNEE_HINGE, knee)
-        foot_glob = _rot_z(ch["foot_yaw"][:, side]) @ Y_UP_TO_Z_UP @ _rot_x(ch["foot_pitch"][:, side])
+        knee_rot = axis_rotation(KNEE_HINGE, knee)
+        foot_glob = rot_z(ch["foot_yaw"][:, side]) @ Y_UP_TO_Z_UP @ rot_x(ch["foot_pitch"][:, side])
         shin = r0 @ hip_rot @ knee_rot
         relax = ch["foot_relax"][:, side]
         if np.any(relax > 0):
-            relaxed = rot.matrix_to_quat(shin @ _rot_x(ch["foot_point"][:, side]))
+            relaxed = rot.matrix_to_quat(shin @ rot_x(ch["foot_point"][:, side]))
             planned = rot.matrix_to_quat(foot_glob)
             foot_glob = rot.quat_to_matrix(rot.quat_slerp(planned, relaxed, relax))
         local[:, HIP[side]] = hip_rot
@@ -1024,7 +806,7 @@ def solve_body(tl: Timeline) -> SolvedBody:
         pole = np.einsum("tji,tj->ti", collar, poles[:, side])
         shoulder_rot, elbow = two_link_ik(_REST[ELBOW[side]], _REST[WRIST[side]], ELBOW_HINGE[side], target, pole)
         local[:, SHOULDER[side]] = shoulder_rot
-        local[:, ELBOW[side]] = _axis_rotation(ELBOW_HINGE[side], elbow)
+        local[:, ELBOW[side]] = axis_rotation(ELBOW_HINGE[side], elbow)
 
     glob, pos = _forward(local, ch["pelvis"])
     ankle_error = float(np.max(np.linalg.norm(pos[:, list(ANKLE)] - ch["ankle"], axis=-1)))
@@ -1049,7 +831,7 @@ def _box_trajectory(tl: Timeline, ch: dict[str, np.ndarray]) -> tuple[np.ndarray
         return None, None
     n = len(ch["heading"])
     heading = ch["heading"]
-    carry = ch["pelvis"] + _planar(heading, np.broadcast_to(tl.box_carry, (n, 3)))
+    carry = ch["pelvis"] + planar(heading, np.broadcast_to(tl.box_carry, (n, 3)))
     center = np.zeros((n, 3))
     yaw = np.zeros(n)
     frames = np.arange(n)
@@ -1065,7 +847,7 @@ def _box_trajectory(tl: Timeline, ch: dict[str, np.ndarray]) -> tuple[np.ndarray
             u = minjerk((frames[span] - phase.start) / max(phase.stop - phase.start, 1))
             if phase.kind == "put":
                 u = 1 - u
-            yaw_floor = heading[span] + _wrap(phase.heading - heading[span])
+            yaw_floor = heading[span] + wrap(phase.heading - heading[span])
             center[span] = (1 - u)[:, None] * phase.center + u[:, None] * carry[span]
             yaw[span] = (1 - u) * yaw_floor + u * heading[span]
     return center, yaw
@@ -1097,7 +879,7 @@ def _go_to(tl: Timeline, goal: np.ndarray, goal_heading: float | None = None, en
             turn(tl, goal_heading)
         return
     bearing = float(np.arctan2(chord[1], chord[0]))
-    if abs(_wrap(bearing - tl.last("heading"))) > turn_limit:
+    if abs(wrap(bearing - tl.last("heading"))) > turn_limit:
         turn(tl, bearing)
     path = plan_path(here, float(tl.last("heading")), goal, goal_heading)
     walk(tl, path, end=end, support=support, lean=lean)
@@ -1139,7 +921,7 @@ def _kick(tl: Timeline, scene: Scene) -> None:
     # The walk's last footfall puts the support foot beside and a little behind the ball, the kicking
     # foot's footfalls on the ball's line.
     end = ball + SIDE[support] * width * left + fwd * (ANKLE_BACK - 0.08)
-    if abs(_wrap(direction - tl.last("heading"))) > np.deg2rad(70.0):
+    if abs(wrap(direction - tl.last("heading"))) > np.deg2rad(70.0):
         turn(tl, direction)
     path = plan_path(here, float(tl.last("heading")), end, direction)
     walk(tl, path, end="support", support=support)
@@ -1155,7 +937,7 @@ def _sit(tl: Timeline, scene: Scene) -> None:
     standing = pelvis_seat + fwd * (feet_ahead + ANKLE_BACK)
     _go_to(tl, standing, facing + np.pi)
     stand(tl, tl.rng.uniform(0.15, 0.3), sway=0.0)
-    delta = float(_wrap(facing - tl.last("heading")))
+    delta = float(wrap(facing - tl.last("heading")))
     if tl.rng.random() < 0.5:  # about face either way round
         delta -= 2 * np.pi * np.sign(delta)
     turn(tl, delta=delta)
@@ -1167,7 +949,7 @@ def _sit(tl: Timeline, scene: Scene) -> None:
 def _grasp_geometry(scene: Scene, approach: float) -> tuple[float, float, float, np.ndarray]:
     """Box half extents (along the approach, across it), height, and grasp points in the heading frame."""
     depth, width, height = scene.object_size
-    quarter = int(np.round(_wrap(approach - scene.object_pose.yaw) / (np.pi / 2))) % 2
+    quarter = int(np.round(wrap(approach - scene.object_pose.yaw) / (np.pi / 2))) % 2
     along, across = (0.5 * depth, 0.5 * width) if quarter == 0 else (0.5 * width, 0.5 * depth)
     # Palms on the side faces, fingers down: the wrist joints a little below the top edges.
     top = 0.5 * height - 0.03
@@ -1195,19 +977,19 @@ def _carry(tl: Timeline, scene: Scene) -> None:
     here = tl.last("pelvis")[:2]
     # Approach along the normal of the box face turned most towards the person.
     to_person = np.arctan2(*(here - box.xy)[::-1])
-    quarter = np.round(_wrap(to_person - box.yaw) / (np.pi / 2))
-    approach = float(_wrap(box.yaw + quarter * np.pi / 2 + np.pi))
+    quarter = np.round(wrap(to_person - box.yaw) / (np.pi / 2))
+    approach = float(wrap(box.yaw + quarter * np.pi / 2 + np.pi))
     along, across, height, grasp = _grasp_geometry(scene, approach)
     gap = 0.14
     fwd = np.array([np.cos(approach), np.sin(approach)])
     standing = box.xy - fwd * (along + gap)
     tl.box_grasp = grasp
-    tl.box_yaw_offset = float(_wrap(box.yaw - approach))
+    tl.box_yaw_offset = float(wrap(box.yaw - approach))
     tl.box_carry = np.array([0.13 + along, 0.0, -0.03])
     box_floor = np.array([box.x, box.y, 0.5 * height])
 
     _go_to(tl, standing, approach)
-    grasp_world = box_floor + _planar(approach, grasp)
+    grasp_world = box_floor + planar(approach, grasp)
     depth = _bend_depth(tl, standing, approach, grasp_world)
     bend = bend_pose(standing, approach, depth, tl.style.stand_height)
     down, up = float(rng.uniform(0.9, 1.2)), float(rng.uniform(0.9, 1.2))

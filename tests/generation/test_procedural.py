@@ -11,15 +11,13 @@ from scipy.spatial.transform import Rotation
 
 from generation.data import quality
 from generation.data.instructions import TEMPLATES, instruction, paraphrases
+from generation.data.paths import hermite_path, plan_detour, two_link_ik
 from generation.data.procedural import (
     ARM_LENGTH,
     LEG_LENGTH,
     ProceduralMotion,
     generate,
     generate_with_info,
-    hermite_path,
-    plan_detour,
-    two_link_ik,
 )
 from generation.data.scene import TASKS, Pose2D, Scene, sample_scene
 from generation.smpl import skeleton
