@@ -66,7 +66,13 @@ from zerowbc_envs.robots.g1_data import JOINT_NAMES, LEGACY_JOINT_NAMES
 from zerowbc_envs.utils.arrays import checked_array
 from zerowbc_envs.utils.atomic import atomic_write
 from zerowbc_envs.utils.npz import NpzSizeError, load_npz
-from zerowbc_envs.utils.rotations import quat_rotate_inverse, quat_wxyz_to_xyzw, quat_xyzw_to_wxyz
+from zerowbc_envs.utils.rotations import (
+    projected_gravity,
+    quat_normalize,
+    quat_rotate_inverse,
+    quat_wxyz_to_xyzw,
+    quat_xyzw_to_wxyz,
+)
 
 SUPPORTED_SUFFIXES: tuple[str, ...] = (".npz", ".csv", ".pkl", ".pickle")
 UNITREE_CSV_FPS = 30.0
@@ -326,8 +332,7 @@ def load_unitree_csv(path: str | os.PathLike, fps: float = UNITREE_CSV_FPS, quat
 
 def pelvis_up_z(quat_wxyz: np.ndarray) -> np.ndarray:
     """(T,) world z of the pelvis's up axis: 1 upright, 0 lying, -1 upside down."""
-    x, y = quat_wxyz[..., 1], quat_wxyz[..., 2]
-    return 1.0 - 2.0 * (x**2 + y**2)
+    return -projected_gravity(quat_normalize(quat_wxyz))[..., 2]  # up-z in the world = -gravity-z in the body
 
 
 def _check_upright(path: Path, quat_wxyz: np.ndarray, quat_order: str) -> None:

@@ -32,6 +32,8 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
+from zerowbc_envs.utils.rotations import yaw_quat
+
 PROP_KINDS: tuple[str, ...] = ("box", "sofa", "chair", "ball", "obstacle", "platform", "marker")
 FREE_KINDS: tuple[str, ...] = ("box", "ball")
 CHAIR_STYLES: tuple[str, ...] = ("four_legs", "pedestal", "armchair", "sled")
@@ -105,7 +107,7 @@ class PropSpec:
     @property
     def quat(self) -> np.ndarray:
         """wxyz yaw rotation of the prop frame."""
-        return np.array([math.cos(0.5 * self.yaw), 0.0, 0.0, math.sin(0.5 * self.yaw)])
+        return yaw_quat(self.yaw)
 
     def body_pos(self) -> np.ndarray:
         """World position of the body frame (free bodies: their centre; static: the floor point)."""
