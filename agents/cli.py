@@ -30,7 +30,7 @@ def _user_errors(command):
     @functools.wraps(command)
     def run(args: argparse.Namespace) -> int:
         from agents.torchrl.checkpoint_io import CheckpointError
-        from agents.torchrl.run_dir import RunFolderError
+        from zerowbc_envs.utils.run_dir import RunFolderError
 
         try:
             return command(args)
@@ -57,8 +57,8 @@ def _train_overrides(args: argparse.Namespace) -> dict:
 
 
 def cmd_train(args: argparse.Namespace) -> int:
-    from agents.torchrl.run_dir import RunLock, check_new_run, clean_temporary_files
     from agents.torchrl.train import CHECKPOINT_NAME, TrainConfig, Trainer, TrainingInterrupted
+    from zerowbc_envs.utils.run_dir import RunLock, check_new_run, clean_temporary_files
 
     overrides = _train_overrides(args)
     try:
@@ -174,6 +174,10 @@ def build_parser() -> argparse.ArgumentParser:
     export.add_argument("--policy", required=True, help="checkpoint path")
     export.add_argument("--out", default="outputs/export")
     export.set_defaults(run=_user_errors(cmd_export))
+
+    from generation.tokenizer.cli import add_parser as add_tokenizer_commands
+
+    add_tokenizer_commands(commands)
     return parser
 
 

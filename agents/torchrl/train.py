@@ -14,8 +14,6 @@ import dataclasses
 import json
 import logging
 import math
-import signal
-import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -43,6 +41,7 @@ from zerowbc_envs.tasks.tracking.config import (
 )
 from zerowbc_envs.tasks.tracking.vector_env import G1InteractiveTrackingVectorEnv
 from zerowbc_envs.utils.atomic import atomic_write_text
+from zerowbc_envs.utils.run_dir import DeferredInterrupt
 
 logger = logging.getLogger(__name__)
 CHECKPOINT_NAME = "checkpoint.pt"
@@ -211,31 +210,6 @@ def adapt_learning_rate(lr: float, kl: float, target: float, bounds: tuple[float
     return float(min(max(lr, bounds[0]), bounds[1]))
 
 
-class _DeferredInterrupt:
-    """Ctrl-C during training finishes the current iteration, then checkpoints (a second one aborts).
-
-    An interrupt in the middle of an update would leave the model between iterations, which no
-    checkpoint could resume exactly.
-    """
-
-    def __init__(self) -> None:
-        self.requested = False
-        self._previous = None
-        if threading.current_thread() is threading.main_thread():
-            self._previous = signal.signal(signal.SIGINT, self._handle)
-
-    def _handle(self, signum, frame) -> None:
-        if self.requested:
-            raise KeyboardInterrupt
-        self.requested = True
-        logger.warning("interrupt: finishing this iteration and writing a checkpoint (Ctrl-C again aborts)")
-
-    def restore(self) -> None:
-        if self._previous is not None:
-            signal.signal(signal.SIGINT, self._previous)
-            self._previous = None
-
-
 class Trainer:
     """Owns the env, the models, the optimizer and the curriculum; ``train()`` runs the iterations."""
 
@@ -373,7 +347,7 @@ class Trainer:
                               total_frames=frames * max(target - self.iteration, 0),
                               auto_register_policy_transforms=False, use_buffers=True)
         bar = None
-        interrupt = _DeferredInterrupt()
+        interrupt = DeferredInterrupt()
         if progress:
             from tqdm import tqdm
 

@@ -4,6 +4,11 @@ A frame is the 69-vector ``[pose 66, trans 3]`` (the paper's m = m_smpl + m_tran
 the root orientation (channels 0:3) and joints 1-21 (3:66), then the root translation (66:69).
 The network sees them normalized per channel, (x - mean) / std, with statistics from the
 training split only (DESIGN.md section 3) and the std floored so that near-constant channels do not blow up.
+
+Axis-angle is continuous in time here: a rotation of angle a about n is also one of angle a - 2 pi
+about n, and a motion that turns through 180 degrees would otherwise jump from +pi n to -pi n in
+one frame. :func:`continuous_axis_angle` picks, per frame and joint, the equivalent vector nearer the
+previous frame's, so the network never has to reproduce a jump that is not motion.
 """
 
 from __future__ import annotations
@@ -11,6 +16,7 @@ from __future__ import annotations
 from collections.abc import Iterable
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 
 from generation.smpl.motion import SMPLMotion
@@ -21,9 +27,43 @@ ROOT_ROT = slice(0, 3)
 TRANS = slice(66, 69)
 
 
+def continuous_axis_angle(aa: np.ndarray) -> np.ndarray:
+    """Axis-angle vectors (T, J, 3), each replaced by its equivalent nearest the previous frame's."""
+    aa = np.ascontiguousarray(aa, dtype=np.float64)
+    return _continuous(aa.reshape(len(aa), -1, 3)).reshape(aa.shape)
+
+
+@numba.njit(cache=True)
+def _continuous(aa: np.ndarray) -> np.ndarray:
+    # Sequential in time (each frame follows the previous choice), so compiled: millions of frames per dataset.
+    out = aa.copy()
+    for t in range(1, out.shape[0]):
+        for j in range(out.shape[1]):
+            angle = np.sqrt(out[t, j, 0] ** 2 + out[t, j, 1] ** 2 + out[t, j, 2] ** 2)
+            if angle < 1e-6:
+                # (Near) identity: its axis is noise, so continue along the previous vector's axis.
+                prev = np.sqrt(out[t - 1, j, 0] ** 2 + out[t - 1, j, 1] ** 2 + out[t - 1, j, 2] ** 2)
+                if prev > 1e-6:
+                    turns = np.round(prev / (2.0 * np.pi))
+                    for c in range(3):
+                        out[t, j, c] += 2.0 * np.pi * turns * out[t - 1, j, c] / prev
+                continue
+            # Equivalents of the same rotation: (angle + 2 pi k) about the same axis u; the k nearest the
+            # previous vector p minimises |(angle + 2 pi k) u - p|, i.e. k = round((u . p - angle) / 2 pi).
+            along = 0.0
+            for c in range(3):
+                along += out[t, j, c] / angle * out[t - 1, j, c]
+            best_k = np.round((along - angle) / (2.0 * np.pi))
+            scale = 1.0 + 2.0 * np.pi * best_k / angle
+            for c in range(3):
+                out[t, j, c] *= scale
+    return out
+
+
 def motion_to_features(motion: SMPLMotion) -> np.ndarray:
-    """(T, 69) float32 ``[pose, trans]``."""
-    return np.concatenate([motion.pose, motion.trans], axis=1).astype(np.float32)
+    """(T, 69) float32 ``[pose, trans]`` with time-continuous axis-angle."""
+    pose = continuous_axis_angle(motion.pose.reshape(len(motion.pose), -1, 3)).reshape(len(motion.pose), -1)
+    return np.concatenate([pose, motion.trans], axis=1).astype(np.float32)
 
 
 def features_to_motion(features: np.ndarray, fps: float = 30.0, name: str = "") -> SMPLMotion:

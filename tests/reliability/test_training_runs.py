@@ -14,7 +14,6 @@ import pytest
 
 from agents import cli
 from agents.torchrl.checkpoint_io import load_checkpoint, save_checkpoint
-from agents.torchrl.run_dir import LOCK_NAME, RunLock
 from agents.torchrl.train import (
     CHECKPOINT_NAME,
     HISTORY_NAME,
@@ -24,6 +23,7 @@ from agents.torchrl.train import (
     TrainingInterrupted,
     policy_state,
 )
+from zerowbc_envs.utils.run_dir import LOCK_NAME, RunLock
 
 TINY = ["--num-envs", "2", "--steps-per-env", "4", "--epochs", "1", "--minibatches", "1"]
 
@@ -96,7 +96,7 @@ def test_a_second_trainer_is_refused_with_the_holder_named(tmp_path, capsys):
 def test_a_killed_holder_does_not_block(tmp_path):
     run = tmp_path / "run"
     holder = subprocess.Popen([sys.executable, "-c", (
-        "import sys, time; from agents.torchrl.run_dir import RunLock\n"
+        "import sys, time; from zerowbc_envs.utils.run_dir import RunLock\n"
         f"RunLock({str(run)!r}).acquire(); print('held', flush=True); time.sleep(60)")],
         stdout=subprocess.PIPE, text=True, cwd=Path(__file__).resolve().parents[2])
     assert holder.stdout.readline().strip() == "held"

@@ -22,15 +22,6 @@ from generation.tokenizer.quantizer import EMAQuantizer
 TINY = TokenizerConfig.preset("tiny")
 
 
-@pytest.fixture(autouse=True)
-def one_thread():
-    # Tiny convolutions gain nothing from threads, and on shared cores OpenMP spinning made them 30x slower.
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
-
-
 @pytest.fixture(scope="module")
 def wave() -> SMPLMotion:
     rng = np.random.default_rng(0)

@@ -7,20 +7,28 @@
   their target; a kill between staging and rename leaves them behind, so a new start removes them.
 - :func:`check_new_run`: a folder that already holds a checkpoint is refused unless the run is
   resumed, warm-started or ``force``-d (which removes the old run's files first).
+- :class:`DeferredInterrupt`: Ctrl-C ends a training loop between steps, so its checkpoint is exact.
+
+Shared by every trainer (tracker, tokenizer, evaluator, generator).
 """
 
 from __future__ import annotations
 
 import fcntl
 import json
+import logging
 import os
 import shutil
+import signal
 import socket
+import threading
 import time
 from pathlib import Path
 
+logger = logging.getLogger(__name__)
+
 LOCK_NAME = "run.lock"
-# Files of a run that --force replaces.
+# Files of a tracker run that --force replaces (other trainers pass their own).
 RUN_FILES = ("checkpoint.pt", "policy.pt", "history.json", "tensorboard")
 
 
@@ -88,7 +96,7 @@ def clean_temporary_files(folder: str | os.PathLike) -> list[Path]:
 
 
 def check_new_run(folder: str | os.PathLike, checkpoint_name: str, *, resume: bool, init_from: str | None,
-                  force: bool) -> None:
+                  force: bool, run_files: tuple[str, ...] = RUN_FILES) -> None:
     """Refuse to start a fresh run over an existing one unless asked to; ``force`` clears it first."""
     folder = Path(folder)
     if folder.exists() and not folder.is_dir():
@@ -103,9 +111,34 @@ def check_new_run(folder: str | os.PathLike, checkpoint_name: str, *, resume: bo
     if not force:
         raise RunFolderError(f"{folder} already holds a run ({existing.name}); pass --resume to continue it, "
                              f"--force to replace it, or another --out-dir")
-    for name in RUN_FILES:
+    for name in run_files:
         path = folder / name
         if path.is_dir():
             shutil.rmtree(path)
         elif path.exists():
             path.unlink()
+
+
+class DeferredInterrupt:
+    """Ctrl-C during training finishes the current iteration, then checkpoints (a second one aborts).
+
+    An interrupt in the middle of an update would leave the model between iterations, which no
+    checkpoint could resume exactly. The trainer polls ``requested`` between iterations.
+    """
+
+    def __init__(self) -> None:
+        self.requested = False
+        self._previous = None
+        if threading.current_thread() is threading.main_thread():
+            self._previous = signal.signal(signal.SIGINT, self._handle)
+
+    def _handle(self, signum, frame) -> None:
+        if self.requested:
+            raise KeyboardInterrupt
+        self.requested = True
+        logger.warning("interrupt: finishing this iteration and writing a checkpoint (Ctrl-C again aborts)")
+
+    def restore(self) -> None:
+        if self._previous is not None:
+            signal.signal(signal.SIGINT, self._previous)
+            self._previous = None
