@@ -175,9 +175,11 @@ def build_parser() -> argparse.ArgumentParser:
     export.add_argument("--out", default="outputs/export")
     export.set_defaults(run=_user_errors(cmd_export))
 
+    from generation.evaluator.cli import add_parser as add_evaluator_commands
     from generation.tokenizer.cli import add_parser as add_tokenizer_commands
 
     add_tokenizer_commands(commands)
+    add_evaluator_commands(commands)
     return parser
 
 

@@ -1,7 +1,16 @@
 """Per-frame tokenizer features of an SMPLMotion, and their normalizer.
 
 A frame is the 69-vector ``[pose 66, trans 3]`` (the paper's m = m_smpl + m_trans): axis-angle of
-the root orientation (channels 0:3) and joints 1-21 (3:66), then the root translation (66:69).
+the root orientation (channels 0:3) and joints 1-21 (3:66), then the root translation (66:69) as
+its horizontal change since the previous frame (dx, dy, metres per frame) and its height z.
+
+Why the horizontal change and not the position: with absolute positions, a clip that walks 4 m
+makes the decoder reproduce metres from a window that cannot see where it started; after 2 epochs
+of the ``cpu`` preset the held-out root error was 308 mm of a 322 mm MPJPE on the interaction
+clips. Velocities are translation invariant, as in HumanML3D's root representation, and the
+paper's root-position loss is kept on the integrated positions (losses.py), so drift is what it
+penalises. :func:`features_to_motion` integrates them from a start position: by default the
+dataset's convention, the pelvis at the origin at frame 0.
 The network sees them normalized per channel, (x - mean) / std, with statistics from the
 training split only (DESIGN.md section 3) and the std floored so that near-constant channels do not blow up.
 
@@ -19,12 +28,17 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
+from generation.smpl import skeleton
 from generation.smpl.motion import SMPLMotion
 from generation.tokenizer.config import FEATURE_DIM
 
 POSE = slice(0, 66)
 ROOT_ROT = slice(0, 3)
-TRANS = slice(66, 69)
+TRANS = slice(66, 69)  # (dx, dy, z)
+VEL_XY = slice(66, 68)
+HEIGHT = slice(68, 69)
+# trans (x, y) that puts the pelvis at the horizontal origin: SMPL's pelvis is trans + J0, unrotated.
+PELVIS_AT_ORIGIN = -skeleton.REST_OFFSETS[0][:2]
 
 
 def continuous_axis_angle(aa: np.ndarray) -> np.ndarray:
@@ -61,17 +75,29 @@ def _continuous(aa: np.ndarray) -> np.ndarray:
 
 
 def motion_to_features(motion: SMPLMotion) -> np.ndarray:
-    """(T, 69) float32 ``[pose, trans]`` with time-continuous axis-angle."""
-    pose = continuous_axis_angle(motion.pose.reshape(len(motion.pose), -1, 3)).reshape(len(motion.pose), -1)
-    return np.concatenate([pose, motion.trans], axis=1).astype(np.float32)
+    """(T, 69) float32 ``[pose, dx, dy, z]`` with time-continuous axis-angle (frame 0's step repeats frame 1's)."""
+    t = len(motion.pose)
+    pose = continuous_axis_angle(motion.pose.reshape(t, -1, 3)).reshape(t, -1)
+    step = np.zeros((t, 2))
+    if t > 1:
+        step[1:] = np.diff(motion.trans[:, :2], axis=0)
+        step[0] = step[1]
+    return np.concatenate([pose, step, motion.trans[:, 2:3]], axis=1).astype(np.float32)
 
 
-def features_to_motion(features: np.ndarray, fps: float = 30.0, name: str = "") -> SMPLMotion:
-    """The SMPLMotion (Z-up) of (T, 69) features."""
+def features_to_motion(features: np.ndarray, fps: float = 30.0, name: str = "",
+                       start_xy: np.ndarray | None = None) -> SMPLMotion:
+    """The SMPLMotion (Z-up) of (T, 69) features, its horizontal path integrated from ``start_xy``.
+
+    ``start_xy`` is frame 0's trans (x, y); the default puts the pelvis at the origin.
+    """
     features = np.asarray(features, dtype=np.float64)
     if features.ndim != 2 or features.shape[1] != FEATURE_DIM:
         raise ValueError(f"features have shape {features.shape}, expected (T, {FEATURE_DIM})")
-    return SMPLMotion(fps=fps, pose=features[:, POSE], trans=features[:, TRANS], name=name)
+    start = PELVIS_AT_ORIGIN if start_xy is None else np.asarray(start_xy, dtype=np.float64).reshape(2)
+    xy = start + np.concatenate([np.zeros((min(len(features), 1), 2)), np.cumsum(features[1:, VEL_XY], axis=0)])
+    trans = np.concatenate([xy, features[:, HEIGHT]], axis=1)
+    return SMPLMotion(fps=fps, pose=features[:, POSE], trans=trans, name=name)
 
 
 @dataclass(frozen=True)

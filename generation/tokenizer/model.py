@@ -13,6 +13,7 @@ The normalizer's mean and std are buffers, so they travel with the weights.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -144,32 +145,41 @@ class MotionVQVAE(nn.Module):
             )
         if motion.up_axis != "z":
             motion = motion.to_z_up()
-        features = motion_to_features(motion)
-        t = len(features)
+        t = motion.num_frames
         if t == 0:
             raise ValueError("cannot encode an empty motion")
         step = self.config.frames_per_token
         padded = math.ceil(t / step) * step
-        # Edge padding: repeating the last frame adds no motion that the decoder would have to invent.
-        features = np.pad(features, ((0, padded - t), (0, 0)), mode="edge")
-        x = torch.as_tensor(features, device=self.norm_mean.device)[None]
+        # Edge padding of the motion (a held last pose, standing still): no motion the decoder must invent.
+        held = dataclasses.replace(motion, pose=np.pad(motion.pose, ((0, padded - t), (0, 0)), mode="edge"),
+                                   trans=np.pad(motion.trans, ((0, padded - t), (0, 0)), mode="edge"))
+        x = torch.as_tensor(motion_to_features(held), device=self.norm_mean.device)[None]
         return self.encode_tensor(x)[0].cpu().numpy(), t
 
     def encode(self, motion: SMPLMotion) -> np.ndarray:
         """Token ids (ceil(T/4),) int64 in [0, K)."""
         return self.encode_with_length(motion)[0]
 
-    def decode(self, ids: np.ndarray, fps: float = 30.0) -> SMPLMotion:
-        """The SMPLMotion (Z-up) of 4 * len(ids) frames; trim it to the original length if known."""
+    def decode(self, ids: np.ndarray, fps: float = 30.0, start_xy: np.ndarray | None = None,
+               num_frames: int | None = None) -> SMPLMotion:
+        """The SMPLMotion (Z-up) of 4 * len(ids) frames (or the first ``num_frames``).
+
+        Its horizontal path starts at ``start_xy`` (frame 0's trans x, y); by default the pelvis starts at
+        the origin, the dataset's start-frame convention.
+        """
         ids_t = torch.as_tensor(np.asarray(ids), device=self.norm_mean.device).reshape(1, -1)
         features = self.decode_tensor(ids_t)[0].cpu().numpy()
-        return features_to_motion(features, fps=fps)
+        if num_frames is not None:
+            features = features[:num_frames]
+        return features_to_motion(features, fps=fps, start_xy=start_xy)
 
     def round_trip(self, motion: SMPLMotion) -> SMPLMotion:
-        """Encode and decode ``motion``, trimmed to its length (for reconstruction checks)."""
+        """Encode and decode ``motion`` from its own start position, trimmed to its length."""
+        motion = motion.to_z_up()
         ids, t = self.encode_with_length(motion)
-        out = self.decode(ids, fps=motion.fps)
-        return features_to_motion(np.concatenate([out.pose, out.trans], axis=1)[:t], fps=motion.fps, name=motion.name)
+        out = self.decode(ids, fps=motion.fps, start_xy=motion.trans[0, :2], num_frames=t)
+        out.name = motion.name
+        return out
 
     # -- persistence ---------------------------------------------------------------------------
     def save_pretrained(self, directory: str) -> None:

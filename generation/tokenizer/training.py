@@ -30,7 +30,7 @@ import torch
 
 from generation.smpl.motion import SMPLMotion
 from generation.tokenizer.config import TokenizerConfig
-from generation.tokenizer.features import fit_normalizer, motion_to_features
+from generation.tokenizer.features import VEL_XY, fit_normalizer, motion_to_features
 from generation.tokenizer.losses import TERMS
 from generation.tokenizer.model import MotionVQVAE
 from generation.training_state import (
@@ -181,10 +181,13 @@ class MotionWindows:
         return clips, offsets
 
     def batch(self, clips: np.ndarray, offsets: np.ndarray, window: int) -> np.ndarray:
-        """(B, window, 69); a clip shorter than the window is padded with its last frame, as ``encode`` does."""
-        index = offsets[:, None] + np.arange(window)[None]
-        index = np.minimum(index, self.lengths[clips, None] - 1) + self.starts[clips, None]
-        return self.features[index]
+        """(B, window, 69); a clip shorter than the window holds its last pose, standing still, as ``encode`` does."""
+        frame = offsets[:, None] + np.arange(window)[None]
+        beyond = frame >= self.lengths[clips, None]
+        index = np.minimum(frame, self.lengths[clips, None] - 1) + self.starts[clips, None]
+        out = self.features[index]
+        out[..., VEL_XY][beyond] = 0.0
+        return out
 
 
 def train_steps_per_epoch(data: MotionWindows, config: TokenizerTrainConfig) -> int:

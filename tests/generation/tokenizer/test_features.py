@@ -35,3 +35,19 @@ def test_small_rotations_are_left_alone():
     rng = np.random.default_rng(0)
     aa = 0.3 * rng.standard_normal((50, 22, 3)) / 10 + 0.5
     np.testing.assert_array_equal(continuous_axis_angle(aa), aa)
+
+
+def test_translation_features_are_steps_and_height_and_integrate_back():
+    from generation.smpl.motion import SMPLMotion
+    from generation.tokenizer.features import PELVIS_AT_ORIGIN, features_to_motion, motion_to_features
+
+    rng = np.random.default_rng(3)
+    trans = np.cumsum(rng.normal(0.0, 0.02, (40, 3)), axis=0) + np.array([2.0, -1.0, 0.9])
+    motion = SMPLMotion(fps=30.0, pose=0.1 * rng.standard_normal((40, 66)), trans=trans)
+    features = motion_to_features(motion)
+    np.testing.assert_allclose(features[1:, 66:68], np.diff(trans[:, :2], axis=0), atol=1e-6)
+    np.testing.assert_allclose(features[0, 66:68], features[1, 66:68])
+    np.testing.assert_allclose(features[:, 68], trans[:, 2], atol=1e-6)
+    back = features_to_motion(features, start_xy=trans[0, :2])
+    np.testing.assert_allclose(back.trans, trans, atol=1e-5)
+    np.testing.assert_allclose(features_to_motion(features).trans[0, :2], PELVIS_AT_ORIGIN)

@@ -106,7 +106,9 @@ def test_windows_cover_each_frame_once_per_epoch_on_average():
     short = MotionWindows.from_motions([SMPLMotion(fps=30.0, pose=np.zeros((5, 66)), trans=np.arange(15.0)
                                                    .reshape(5, 3))])
     padded = short.batch(np.array([0]), np.array([0]), 8)
-    np.testing.assert_allclose(padded[0, 5:, 66:], np.tile([12.0, 13.0, 14.0], (3, 1)))  # last frame repeated
+    # The last pose is held: height repeated, horizontal steps zero.
+    np.testing.assert_allclose(padded[0, 5:, 66:], np.tile([0.0, 0.0, 14.0], (3, 1)))
+    np.testing.assert_allclose(padded[0, :5, 66:68], 3.0)
 
 
 def test_learning_rate_schedule_follows_the_milestones():
@@ -136,7 +138,7 @@ def test_cli_errors_are_one_line_with_status_2(tmp_path, capsys, small_dataset):
     assert exit_info.value.code == 2 and "no checkpoint" in capsys.readouterr().err
     with pytest.raises(SystemExit) as exit_info:
         cli.main(["evaluate", "--tokenizer", str(tmp_path), "--dataset", str(small_dataset)])
-    assert exit_info.value.code == 2 and "not a tokenizer folder" in capsys.readouterr().err
+    assert exit_info.value.code == 2 and "not a model folder" in capsys.readouterr().err
 
 
 def test_cli_trains_resumes_and_evaluates(tmp_path, capsys, small_dataset):

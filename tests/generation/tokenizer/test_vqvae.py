@@ -109,7 +109,9 @@ def test_loss_terms_match_hand_computed_values():
         "commit": ((z_e.numpy() - z_q.numpy()) ** 2).mean(),
         "vel": np.abs(np.diff(a, axis=1) - np.diff(b, axis=1)).mean(),
         "root_rot": np.abs(a[..., 0:3] - b[..., 0:3]).mean(),
-        "root_pos": np.abs(a[..., 66:69] - b[..., 66:69]).mean(),
+        # Positions: running sums of the horizontal steps (66:68) and the height (68).
+        "root_pos": np.concatenate([np.abs(np.cumsum(a[..., 66:68] - b[..., 66:68], axis=1)),
+                                    np.abs(a[..., 68:69] - b[..., 68:69])], axis=-1).mean(),
     }
     expected["total"] = (
         1.0 * expected["recon"]
@@ -178,19 +180,17 @@ def test_overfits_one_procedural_motion(wave):
     opt = torch.optim.Adam(model.parameters(), lr=4e-3)
     with torch.no_grad():
         initial = float((model(x)["recon"] - x).abs().mean())
-    for _ in range(300):
+    for _ in range(400):
         terms, _ = model.compute_loss(x)
         opt.zero_grad()
         terms["total"].backward()
         opt.step()
     model.eval()
-    ids, length = model.encode_with_length(wave)
-    recon = model.decode(ids)
-    rec = model.normalize(torch.as_tensor(np.concatenate([recon.pose, recon.trans], 1)[:length], dtype=torch.float32))
+    rec = model.normalize(torch.as_tensor(motion_to_features(model.round_trip(wave))))
     ref = model.normalize(torch.as_tensor(motion_to_features(wave)))
     final = float((rec - ref).abs().mean())
     mean_baseline = float(ref.abs().mean())  # the error of always predicting the mean pose
-    print(f"normalized L1: initial {initial:.4f}, mean-pose {mean_baseline:.4f}, after 300 steps {final:.4f}")
+    print(f"normalized L1: initial {initial:.4f}, mean-pose {mean_baseline:.4f}, after 400 steps {final:.4f}")
     assert final < 0.3 * initial and final < 0.4 * mean_baseline, (initial, mean_baseline, final)
 
 
