@@ -3,10 +3,11 @@
 Motion features (per frame, from the neutral-skeleton SMPL forward kinematics in the sample's start
 frame, so direction and distance to where the person goes are kept): the pelvis position (3), the
 other 21 joints relative to the pelvis (63) and every joint's velocity (66, m/s): 132 channels,
-normalised with training statistics stored in the model. The motion encoder is two stride-2
-convolutions (kernel 4) and two dilated ones (receptive field about 4 s), then the mean and the max
-over the valid frames (masked, so padding never enters) projected to 512. A recurrent encoder as
-in Guo et al. cost 2.3 s per batch of 64 on one CPU core here, against 0.1 s for this one. The text side is the frozen MiniLM embedding (384)
+normalised with training statistics stored in the model. The motion encoder is three stride-2
+convolutions (kernel 4, to 3.75 steps per second) and two dilated ones (receptive field about 8 s),
+then the mean and the max over the valid steps (masked, so padding never enters) projected to
+512. A recurrent encoder as in Guo et al., and this one at width 256 and 4x down-sampling, both
+cost about 2.3 s per batch of 64 on one CPU core here, too slow to train on this machine. The text side is the frozen MiniLM embedding (384)
 through a two-layer MLP. Both outputs are L2-normalised: the contrastive loss compares cosines, and
 the metrics' Euclidean distances are then chord distances on the same sphere.
 """
@@ -32,7 +33,7 @@ MAX_FRAMES = 900  # 30 s at 30 fps; longer motions are cut (the dataset's are at
 
 @dataclass(frozen=True)
 class EvaluatorConfig:
-    width: int = 256
+    width: int = 128
     embed_dim: int = 512
     fps: float = 30.0
     text_model: str = "all-MiniLM-L6-v2"
@@ -65,14 +66,15 @@ class MotionEncoder(nn.Module):
         w = config.width
         self.conv = nn.Sequential(nn.Conv1d(MOTION_DIM, w, 4, stride=2, padding=1), nn.LeakyReLU(0.2),
                                   nn.Conv1d(w, w, 4, stride=2, padding=1), nn.LeakyReLU(0.2),
+                                  nn.Conv1d(w, w, 4, stride=2, padding=1), nn.LeakyReLU(0.2),
                                   nn.Conv1d(w, w, 3, padding=3, dilation=3), nn.LeakyReLU(0.2),
                                   nn.Conv1d(w, w, 3, padding=9, dilation=9), nn.LeakyReLU(0.2))
         self.out = nn.Linear(2 * w, config.embed_dim)
 
     def forward(self, x: torch.Tensor, lengths: torch.Tensor) -> torch.Tensor:
         """x (B, T, 132) normalised, lengths (B,) valid frames -> (B, D) unit vectors."""
-        h = self.conv(x.permute(0, 2, 1))  # (B, w, T/4)
-        steps = torch.clamp(lengths // 4, min=1, max=h.shape[2]).to(h.device)
+        h = self.conv(x.permute(0, 2, 1))  # (B, w, T/8)
+        steps = torch.clamp(lengths // 8, min=1, max=h.shape[2]).to(h.device)
         valid = torch.arange(h.shape[2], device=h.device)[None, None, :] < steps[:, None, None]
         # Masked mean and max over time: the padding of shorter clips in a batch never enters.
         mean = (h * valid).sum(2) / steps[:, None]
@@ -111,7 +113,7 @@ class MotionTextEvaluator(nn.Module):
         """Pad (T_i, 132) feature arrays into a normalised (B, T_max, 132) tensor and their lengths."""
         lengths = torch.as_tensor([len(f) for f in features])
         t_max = int(lengths.max())
-        t_max += (-t_max) % 4
+        t_max += (-t_max) % 8
         x = torch.zeros(len(features), t_max, MOTION_DIM)
         for i, f in enumerate(features):
             x[i, : len(f)] = torch.as_tensor(f)

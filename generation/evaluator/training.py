@@ -62,7 +62,7 @@ class EvaluatorTrainConfig:
     lr: float = 1e-3
     weight_decay: float = 1e-4
     temperature: float = 0.1
-    width: int = 256
+    width: int = 128
     embed_dim: int = 512
     seed: int = 0
     torch_threads: int = 1

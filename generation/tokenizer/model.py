@@ -109,7 +109,8 @@ class MotionVQVAE(nn.Module):
         z_e = self.encoder(x.permute(0, 2, 1))
         q = self.quantizer(z_e)
         recon = self.decoder(q["z_st"]).permute(0, 2, 1)
-        return {"recon": recon, "z_e": z_e, "z_q": q["z_q"], "ids": q["ids"], "perplexity": q["perplexity"]}
+        return {"recon": recon, "z_e": z_e, "z_q": q["z_q"], "ids": q["ids"], "perplexity": q["perplexity"],
+                "resets": q["resets"]}
 
     def compute_loss(self, x: torch.Tensor) -> tuple[dict[str, torch.Tensor], dict[str, torch.Tensor]]:
         """Loss terms (with ``total``) and the forward outputs for normalized features x (B, T, 69)."""

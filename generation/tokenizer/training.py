@@ -292,11 +292,9 @@ class TokenizerTrainer:
         grad_norm = torch.nn.utils.clip_grad_norm_(self.model.parameters(), cfg.grad_clip)
         self.scaler.step(self.optimizer)
         self.scaler.update()
-        quantizer = self.model.quantizer
         result = {name: float(terms[name].detach()) for name in (*TERMS, "total")}
         result.update(perplexity=float(out["perplexity"]), grad_norm=float(grad_norm),
-                      lr=cfg.learning_rate(epoch),
-                      code_usage=float((quantizer.ema_count >= quantizer.reset_threshold).float().mean()))
+                      lr=cfg.learning_rate(epoch), codes_reset=int(out["resets"]))
         return result
 
     # -- logging -------------------------------------------------------------------------------
