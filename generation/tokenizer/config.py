@@ -52,7 +52,7 @@ class TokenizerConfig:
     dilation_growth: int = 3  # dilations growth**(depth-1) ... 1 (9, 3, 1 for depth 3)
     activation: str = "relu"
     ema_decay: float = 0.99
-    reset_threshold: float = 0.125  # codes whose EMA usage falls below this share of the mean usage are re-drawn
+    reset_threshold: float = 1.0  # codes whose EMA usage (assignments per batch) falls below are re-drawn
     std_floor: float = 1e-2  # normalizer std floor, in feature units (rad, m)
     fps: float = 30.0  # the frame rate the tokenizer expects; encode() refuses others
     loss: LossWeights = field(default_factory=LossWeights)

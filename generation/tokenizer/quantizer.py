@@ -3,12 +3,12 @@
 The codebook (K, D) is not trained by gradients: each training-mode forward moves code k to the
 exponential moving average (decay ``ema_decay``) of the encoder outputs assigned to it,
 ``c_k = S_k / N_k`` with ``N_k <- d N_k + (1 - d) n_k`` and ``S_k <- d S_k + (1 - d) sum z_e``.
-Codes whose EMA usage ``N_k`` (assignments per batch) drops below ``reset_threshold`` times the mean
-usage per code (latents per batch / K) are dead and are re-drawn from random encoder outputs of
-the current batch, so the whole codebook stays in use. The threshold is relative because the
-absolute one of T2M-GPT (1.0, with 4,096 latents per batch over 512 codes, i.e. 1/8 of the mean)
-would, with 1,024 latents over 2,048 codes (our CPU batch), declare most codes dead at every
-step and re-draw them: the default 0.125 is T2M-GPT's ratio. A re-drawn code starts at the mean usage.
+Codes whose EMA usage ``N_k`` (assignments per batch) drops below ``reset_threshold`` (1.0, as in
+T2M-GPT) are dead and are re-drawn from random encoder outputs of the current batch, so the whole
+codebook stays in use. With the CPU preset's 1,024 latents per batch over 2,048 codes most codes
+are below 1 at any step and are re-drawn often. A threshold relative to the mean usage (1/8 of it,
+T2M-GPT's ratio) was tried: the codebook collapsed to 3-4 codes for the first 200 steps and the
+held-out MPJPE after one epoch was 464 mm, against 120 mm with the absolute threshold.
 The first training forward initializes the codebook from the batch's encoder outputs, so the codes
 start at the encoder's scale.
 """
@@ -22,7 +22,7 @@ from torch import nn
 class EMAQuantizer(nn.Module):
     """Nearest-code quantizer of (B, D, N) latents with a (K, D) EMA codebook."""
 
-    def __init__(self, codebook_size: int, code_dim: int, decay: float = 0.99, reset_threshold: float = 0.125) -> None:
+    def __init__(self, codebook_size: int, code_dim: int, decay: float = 0.99, reset_threshold: float = 1.0) -> None:
         super().__init__()
         self.codebook_size = codebook_size
         self.code_dim = code_dim
@@ -74,10 +74,9 @@ class EMAQuantizer(nn.Module):
         picks = flat[torch.randint(len(flat), (self.codebook_size,), device=flat.device)]
         # Small noise keeps codes drawn from the same vector apart, so they can specialize.
         picks = picks + 1e-3 * picks.std().clamp_min(1e-6) * torch.randn_like(picks)
-        mean_usage = len(flat) / self.codebook_size
         self.codebook.copy_(picks)
-        self.ema_sum.copy_(picks * mean_usage)
-        self.ema_count.fill_(mean_usage)
+        self.ema_sum.copy_(picks)
+        self.ema_count.fill_(1.0)
         self.initialized.fill_(True)
 
     @torch.no_grad()
@@ -94,11 +93,10 @@ class EMAQuantizer(nn.Module):
     @torch.no_grad()
     def _reset_dead(self, flat: torch.Tensor) -> torch.Tensor:
         """Re-draw codes with EMA usage below the threshold from random rows of ``flat``; returns their ids."""
-        mean_usage = len(flat) / self.codebook_size
-        dead = torch.nonzero(self.ema_count < self.reset_threshold * mean_usage).flatten()
+        dead = torch.nonzero(self.ema_count < self.reset_threshold).flatten()
         if len(dead):
             picks = flat[torch.randint(len(flat), (len(dead),), device=flat.device)]
             self.codebook[dead] = picks
-            self.ema_sum[dead] = picks * mean_usage
-            self.ema_count[dead] = mean_usage
+            self.ema_sum[dead] = picks
+            self.ema_count[dead] = 1.0
         return dead

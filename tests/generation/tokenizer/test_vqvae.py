@@ -150,7 +150,7 @@ def test_dead_code_reset_revives_unused_codes():
     for k in dead.tolist():
         assert not torch.allclose(q.codebook[k], before[k])
         assert torch.isclose(q.codebook[k][None], rows, atol=1e-6).all(dim=1).any(), k  # one of the batch's vectors
-        assert q.ema_count[k] == pytest.approx(12 / 16)  # restarted at the mean usage: 12 latents, 16 codes
+        assert q.ema_count[k] == 1.0
     alive = torch.ones(16, dtype=torch.bool)
     alive[dead] = False
     assert (q.codebook[alive] - before[alive]).abs().max() < 1.0  # the others only drifted by EMA
