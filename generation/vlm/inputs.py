@@ -117,6 +117,7 @@ class PromptBuilder:
         self.image_token_id = ids[IMAGE_PAD]
         self.video_token_id = ids[VIDEO_PAD]
         self.merge_size = int(processor.merge_size)
+        self._special_ids = frozenset(i for i, t in tokenizer.added_tokens_decoder.items() if t.special)
 
     def prompt_ids(self, instruction: str, image_tokens: int | None) -> list[int]:
         """Token ids of the rendered prompt (ending with ``<motion_start>``)."""
@@ -124,14 +125,15 @@ class PromptBuilder:
             raise ValueError("the instruction must be a non-empty string")
         if len(instruction) > MAX_INSTRUCTION_CHARS:
             raise ValueError(f"the instruction has {len(instruction)} characters (limit {MAX_INSTRUCTION_CHARS})")
+        # A special token typed into the instruction would end the turn early or shift the image or the
+        # answer: refuse it rather than let text steer the template.
+        own = self.tokenizer(instruction, add_special_tokens=False)["input_ids"]
+        if any(i in self._special_ids for i in own):
+            raise ValueError("the instruction contains chat, vision or motion special tokens")
         ids = self.tokenizer(render_prompt(instruction, image_tokens, self.system_prompt),
                              add_special_tokens=False)["input_ids"]
-        # A special token typed into the instruction would shift the image or answer: refuse it.
-        pads = sum(i == self.image_token_id for i in ids)
-        if pads != (image_tokens or 0) or ids[-1] != self.vocab.start_id or ids.count(self.vocab.start_id) != 1:
-            raise ValueError("the instruction contains chat, vision or motion special tokens")
-        if any(i == self.video_token_id or self.vocab.end_id <= i < self.vocab.stop_id for i in ids):
-            raise ValueError("the instruction contains chat, vision or motion special tokens")
+        if sum(i == self.image_token_id for i in ids) != (image_tokens or 0) or ids[-1] != self.vocab.start_id:
+            raise RuntimeError("the rendered prompt did not tokenize to the template's special tokens")
         return ids
 
     def sample(self, instruction: str, image: Image.Image | np.ndarray | None = None,
@@ -155,9 +157,20 @@ class PromptBuilder:
             raise ValueError("a training sample needs at least one motion code")
         answer.append(self.vocab.end_id)
         ids = torch.tensor(prompt + answer, dtype=torch.long)
-        labels = ids.clone()
-        labels[: len(prompt)] = IGNORE_INDEX
-        return PromptSample(ids, labels, pixel_values, grid)
+        return PromptSample(ids, label_motion_span(ids, len(prompt)), pixel_values, grid)
+
+
+def label_motion_span(input_ids: torch.Tensor, prompt_length: int) -> torch.Tensor:
+    """Labels (L,) of a training sequence (L,): its ids after the prompt (codes and ``<motion_end>``),
+    IGNORE_INDEX over the prompt (system, user turn, image placeholders, ``<motion_start>``).
+
+    Labels are not shifted: the HF loss compares logits[t] with labels[t + 1] itself.
+    """
+    if not 0 < prompt_length < len(input_ids):
+        raise ValueError(f"prompt length {prompt_length} must lie in (0, {len(input_ids)})")
+    labels = input_ids.clone()
+    labels[:prompt_length] = IGNORE_INDEX
+    return labels
 
 
 def collate(samples: Sequence[PromptSample], pad_id: int, image_token_id: int,

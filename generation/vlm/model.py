@@ -183,6 +183,10 @@ class MotionGenerator:
             motion_tokenizer = root / MOTION_TOKENIZER_DIR
         if not isinstance(motion_tokenizer, MotionVQVAE):
             motion_tokenizer = MotionVQVAE.from_pretrained(str(motion_tokenizer), device=device)
+        saved_k = _read_codebook_size(root)
+        if saved_k is not None and saved_k != motion_tokenizer.config.codebook_size:
+            raise ValueError(f"{root}: the generator was trained on {saved_k} motion codes, the motion "
+                             f"tokenizer has {motion_tokenizer.config.codebook_size}")
         if settings is None:
             settings = doc if doc is not None else _qwen_settings(root)
         tokenizer = load_text_tokenizer(root)
@@ -234,6 +238,15 @@ class MotionGenerator:
                prefix_codes: Sequence[int] | np.ndarray | None = None) -> PromptSample:
         """One tokenized sample (training with ``codes``, else a generation prompt)."""
         return self.prompts.sample(instruction, image, codes=codes, prefix_codes=prefix_codes)
+
+    def sample_from_row(self, row: dict, instruction: str | None = None) -> PromptSample:
+        """The training sample of a dataset row (generation.data.reader): its image (None for ``text_only``),
+        its instruction (or ``instruction``, e.g. one of its paraphrases) and the VQ-VAE codes of its motion."""
+        from generation.data.reader import row_motion
+
+        codes = self.motion_tokenizer.encode(row_motion(row))
+        return self.sample(instruction if instruction is not None else row["instruction"], row.get("image"),
+                           codes=codes)
 
     def collate(self, samples: Sequence[PromptSample], padding_side: str = "right") -> dict[str, torch.Tensor]:
         """The padded batch on the model's device (see generation.vlm.inputs.collate)."""
@@ -373,6 +386,16 @@ def _read_settings(root: Path) -> GeneratorSettings | None:
         return GeneratorSettings.from_dict(doc.get("settings"))
     except (TypeError, ValueError) as exc:
         raise ValueError(f"{path}: {exc}") from None
+
+
+def _read_codebook_size(root: Path) -> int | None:
+    path = root / SETTINGS_NAME
+    if not path.is_file():
+        return None
+    k = _read_json(path).get("codebook_size")
+    if not isinstance(k, int) or isinstance(k, bool) or k < 1:
+        raise ValueError(f"{path}: codebook_size must be a positive integer, got {k!r}")
+    return k
 
 
 def _qwen_settings(root: Path) -> GeneratorSettings:
