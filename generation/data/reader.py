@@ -62,16 +62,16 @@ def read_split(dataset_dir: str | os.PathLike, split: str, columns: Sequence[str
         with tempfile.TemporaryDirectory(prefix="zerowbc-hf-") as cache:
             table = datasets.load_dataset("parquet", data_files=files, split="train", cache_dir=cache,
                                           keep_in_memory=True, columns=wanted)
+        if sources is not None:
+            keep = set(sources)
+            table = table.filter(lambda source: source in keep, input_columns="source", keep_in_memory=True)
+            if columns is not None and "source" not in columns:
+                table = table.remove_columns("source")
     except (ValueError, KeyError) as error:
         raise DatasetError(f"{dataset_dir}: cannot read split {split!r} ({error})") from None
     finally:
         if bars_were_on:
             datasets.enable_progress_bars()
-    if sources is not None:
-        keep = set(sources)
-        table = table.filter(lambda source: source in keep, input_columns="source", keep_in_memory=True)
-        if columns is not None and "source" not in columns:
-            table = table.remove_columns("source")
     return table
 
 
