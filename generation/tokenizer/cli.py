@@ -54,6 +54,12 @@ def cmd_train(args: argparse.Namespace) -> int:
             raise ValueError("--dataset is required (a folder built by `python -m generation.data.dataset`)")
     except (TypeError, ValueError, FileNotFoundError) as error:
         raise env_cli.CLIError(str(error)) from error
+    from generation.data.reader import DatasetError, split_files
+
+    try:  # the dataset is checked before the run folder is touched
+        split_files(config.dataset, "train")
+    except DatasetError as error:
+        raise env_cli.CLIError(str(error)) from error
     try:
         with RunLock(config.out_dir):
             for path in clean_temporary_files(config.out_dir):

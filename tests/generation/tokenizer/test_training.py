@@ -133,6 +133,7 @@ def test_cli_errors_are_one_line_with_status_2(tmp_path, capsys, small_dataset):
     assert exit_info.value.code == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "not a built dataset" in err
+    assert not (tmp_path / "run").exists()  # nothing written for a refused start
     with pytest.raises(SystemExit) as exit_info:
         cli.main(["train", "--resume", "--out-dir", str(tmp_path / "run")])
     assert exit_info.value.code == 2 and "no checkpoint" in capsys.readouterr().err
