@@ -177,9 +177,11 @@ def build_parser() -> argparse.ArgumentParser:
 
     from generation.evaluator.cli import add_parser as add_evaluator_commands
     from generation.tokenizer.cli import add_parser as add_tokenizer_commands
+    from generation.vlm.cli import add_parser as add_vlm_commands
 
     add_tokenizer_commands(commands)
     add_evaluator_commands(commands)
+    add_vlm_commands(commands)
     return parser
 
 

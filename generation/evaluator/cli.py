@@ -15,6 +15,8 @@ import json
 import logging
 import sys
 
+from generation.cli_common import standalone_main
+from generation.train_loop import TrainingInterrupted
 from zerowbc_envs import cli as env_cli
 
 logger = logging.getLogger(__name__)
@@ -72,7 +74,7 @@ def cmd_train(args: argparse.Namespace) -> int:
                         trainer.steps_per_epoch, trainer.step, trainer.total_steps)
             try:
                 trainer.train(progress=not args.quiet)
-            except tr.TrainingInterrupted as interrupted:
+            except TrainingInterrupted as interrupted:
                 print(f"zerowbc evaluator train: {interrupted}", file=sys.stderr)
                 return 130
     except (StateError, RunFolderError, FileNotFoundError, ValueError) as error:
@@ -120,17 +122,8 @@ def add_parser(commands: argparse._SubParsersAction) -> None:
     score.set_defaults(run=cmd_score)
 
 
-def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="zerowbc")
-    parser.add_argument("-q", "--quiet", action="store_true", help="log warnings only")
-    add_parser(parser.add_subparsers(dest="command"))
-    return parser
-
-
 def main(argv: list[str] | None = None) -> int:
-    argv = list(sys.argv[1:] if argv is None else argv)
-    quiet = [a for a in argv[:1] if a in ("-q", "--quiet")]
-    return env_cli.main([*quiet, "evaluator", *argv[len(quiet):]], parser=build_parser())
+    return standalone_main("evaluator", add_parser, argv)
 
 
 if __name__ == "__main__":

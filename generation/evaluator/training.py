@@ -27,6 +27,7 @@ import torch
 
 from generation.evaluator.model import EvaluatorConfig, MotionTextEvaluator, motion_features
 from generation.smpl.motion import SMPLMotion
+from generation.train_loop import run_steps
 from generation.training_state import (
     StateError,
     load_module_state,
@@ -36,7 +37,6 @@ from generation.training_state import (
     save_state,
 )
 from zerowbc_envs.utils.atomic import atomic_write_text
-from zerowbc_envs.utils.run_dir import DeferredInterrupt
 
 logger = logging.getLogger(__name__)
 
@@ -45,12 +45,6 @@ HISTORY_NAME = "history.json"
 PRETRAINED_DIR = "evaluator"
 STATE_FORMAT = "zerowbc.evaluator-train"
 RUN_FILES = (CHECKPOINT_NAME, HISTORY_NAME, "tensorboard", PRETRAINED_DIR)
-
-
-class TrainingInterrupted(Exception):
-    def __init__(self, step: int, path: Path) -> None:
-        super().__init__(f"interrupted at step {step}; checkpoint written to {path}; continue with --resume")
-        self.step = step
 
 
 @dataclass(frozen=True)
@@ -136,34 +130,27 @@ class EvaluatorTrainer:
         return self.config.epochs * self.steps_per_epoch
 
     def train(self, progress: bool = True, stop_after: int | None = None) -> dict[str, list[dict[str, float]]]:
-        from tqdm import tqdm
-
-        interrupt = DeferredInterrupt()
-        bar = tqdm(total=self.total_steps, initial=self.step, disable=not progress, unit="step", desc="evaluator")
-        try:
-            while self.step < self.total_steps:
-                loss, accuracy = self._train_step()
-                self.step += 1
-                self._log("train", {"loss": loss, "batch_top1": accuracy})
-                bar.update(1)
-                bar.set_postfix(loss=f"{loss:.3f}")
-                if self.step % self.steps_per_epoch == 0 and self.heldout:
-                    self._log("eval", self.heldout_scores())
-                stop = interrupt.requested or (stop_after is not None and self.step >= stop_after)
-                if self.step % self.config.checkpoint_every == 0 or self.step == self.total_steps or stop:
-                    path = self.save()
-                if interrupt.requested:
-                    raise TrainingInterrupted(self.step, path)
-                if stop:
-                    break
-        finally:
-            interrupt.restore()
-            bar.close()
-            if self._writer is not None:
-                self._writer.close()
+        run_steps(self, self.config.checkpoint_every, desc="evaluator", progress=progress, stop_after=stop_after,
+                  postfix=lambda r: {"loss": f"{r['loss']:.3f}"}, close=self._close_writer)
         return self.history
 
-    def _train_step(self) -> tuple[float, float]:
+    def train_step(self) -> dict[str, float]:
+        loss, accuracy = self._update()
+        return {"loss": loss, "batch_top1": accuracy}
+
+    def log(self, record: dict[str, float]) -> None:
+        self._log("train", record)
+
+    def after_step(self) -> None:
+        if self.step % self.steps_per_epoch == 0 and self.heldout:
+            self._log("eval", self.heldout_scores())
+
+    def _close_writer(self) -> None:
+        if self._writer is not None:
+            self._writer.close()
+            self._writer = None
+
+    def _update(self) -> tuple[float, float]:
         cfg = self.config
         pick = self.rng.choice(len(self.features), size=cfg.batch_size, replace=False)
         words = [self.texts[i][self.rng.integers(len(self.texts[i]))] for i in pick]

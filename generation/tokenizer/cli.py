@@ -16,6 +16,8 @@ import json
 import logging
 import sys
 
+from generation.cli_common import standalone_main
+from generation.train_loop import TrainingInterrupted
 from zerowbc_envs import cli as env_cli
 
 logger = logging.getLogger(__name__)
@@ -76,7 +78,7 @@ def cmd_train(args: argparse.Namespace) -> int:
                         len(trainer.data.lengths), trainer.steps_per_epoch, trainer.step, trainer.total_steps, config.out_dir)
             try:
                 trainer.train(progress=not args.quiet)
-            except tr.TrainingInterrupted as interrupted:
+            except TrainingInterrupted as interrupted:
                 print(f"zerowbc tokenizer train: {interrupted}", file=sys.stderr)
                 return 130
     except (StateError, RunFolderError, FileNotFoundError) as error:
@@ -129,17 +131,8 @@ def add_parser(commands: argparse._SubParsersAction) -> None:
     evaluate.set_defaults(run=cmd_evaluate)
 
 
-def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="zerowbc")
-    parser.add_argument("-q", "--quiet", action="store_true", help="log warnings only")
-    add_parser(parser.add_subparsers(dest="command"))
-    return parser
-
-
 def main(argv: list[str] | None = None) -> int:
-    argv = list(sys.argv[1:] if argv is None else argv)
-    quiet = [a for a in argv[:1] if a in ("-q", "--quiet")]  # the global flag goes before the command
-    return env_cli.main([*quiet, "tokenizer", *argv[len(quiet):]], parser=build_parser())
+    return standalone_main("tokenizer", add_parser, argv)
 
 
 if __name__ == "__main__":

@@ -33,6 +33,7 @@ from generation.tokenizer.config import TokenizerConfig
 from generation.tokenizer.features import VEL_XY, fit_normalizer, motion_to_features
 from generation.tokenizer.losses import TERMS
 from generation.tokenizer.model import MotionVQVAE
+from generation.train_loop import run_steps
 from generation.training_state import (
     StateError,
     load_module_state,
@@ -42,7 +43,6 @@ from generation.training_state import (
     save_state,
 )
 from zerowbc_envs.utils.atomic import atomic_write_text
-from zerowbc_envs.utils.run_dir import DeferredInterrupt
 
 logger = logging.getLogger(__name__)
 
@@ -51,13 +51,6 @@ HISTORY_NAME = "history.json"
 PRETRAINED_DIR = "tokenizer"
 STATE_FORMAT = "zerowbc.tokenizer-train"
 RUN_FILES = (CHECKPOINT_NAME, HISTORY_NAME, "tensorboard", PRETRAINED_DIR)
-
-
-class TrainingInterrupted(Exception):
-    def __init__(self, step: int, path: Path) -> None:
-        super().__init__(f"interrupted at step {step}; checkpoint written to {path}; continue with --resume")
-        self.step = step
-        self.path = path
 
 
 @dataclass(frozen=True)
@@ -242,36 +235,16 @@ class TokenizerTrainer:
 
     def train(self, progress: bool = True, stop_after: int | None = None) -> History:
         """Train to ``config.epochs``, or until step ``stop_after`` (then checkpoint, as a time budget would)."""
-        from tqdm import tqdm
-
-        interrupt = DeferredInterrupt()
-        bar = tqdm(total=self.total_steps, initial=self.step, disable=not progress, unit="step",
-                   desc="tokenizer", dynamic_ncols=True)
-        try:
-            while self.step < self.total_steps:
-                terms = self._train_step()
-                self.step += 1
-                self._log_train(terms)
-                bar.update(1)
-                bar.set_postfix(loss=f"{terms['total']:.3f}", ppl=f"{terms['perplexity']:.0f}")
-                epoch_done = self.step % self.steps_per_epoch == 0
-                if epoch_done and (self.step // self.steps_per_epoch) % self.config.eval_every == 0:
-                    self._log_eval()
-                stop = interrupt.requested or (stop_after is not None and self.step >= stop_after)
-                if self.step % self.config.checkpoint_every == 0 or self.step == self.total_steps or stop:
-                    path = self.save()
-                if interrupt.requested:
-                    raise TrainingInterrupted(self.step, path)
-                if stop:
-                    break
-        finally:
-            interrupt.restore()
-            bar.close()
-            if self._writer is not None:
-                self._writer.close()
+        run_steps(self, self.config.checkpoint_every, desc="tokenizer", progress=progress, stop_after=stop_after,
+                  postfix=lambda r: {"loss": f"{r['total']:.3f}", "ppl": f"{r['perplexity']:.0f}"},
+                  close=self._close_writer)
         return self.history
 
-    def _train_step(self) -> dict[str, float]:
+    def after_step(self) -> None:
+        if self.step % self.steps_per_epoch == 0 and (self.step // self.steps_per_epoch) % self.config.eval_every == 0:
+            self._log_eval()
+
+    def train_step(self) -> dict[str, float]:
         cfg = self.config
         epoch, within = divmod(self.step, self.steps_per_epoch)
         if within == 0 or self._epoch_plan is None:
@@ -298,6 +271,11 @@ class TokenizerTrainer:
         return result
 
     # -- logging -------------------------------------------------------------------------------
+    def _close_writer(self) -> None:
+        if self._writer is not None:
+            self._writer.close()
+            self._writer = None
+
     def _tensorboard(self):
         if self._writer is None:
             from torch.utils.tensorboard import SummaryWriter
@@ -305,7 +283,7 @@ class TokenizerTrainer:
             self._writer = SummaryWriter(str(self.out_dir / "tensorboard"), purge_step=self.step + 1)
         return self._writer
 
-    def _log_train(self, terms: dict[str, float]) -> None:
+    def log(self, terms: dict[str, float]) -> None:
         self.history.train.append({"step": self.step, "epoch": self.step / self.steps_per_epoch, **terms})
         writer = self._tensorboard()
         for name, value in terms.items():
