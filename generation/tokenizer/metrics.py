@@ -27,18 +27,19 @@ METRICS = ("mpjpe_mm", "root_error_mm", "root_end_error_mm", "foot_slide_mm", "f
            "perplexity")
 
 
-def _lowest_foot_xy(positions: np.ndarray) -> np.ndarray:
-    """(T, 2, 2): per foot, the horizontal position of its lowest point (ankle or toe)."""
-    idx = np.array(FOOT_JOINTS)
-    lowest = np.argmin(foot_heights(positions), axis=-1)  # (T, 2)
-    pts = positions[:, idx, :2]  # (T, 2, 2 points, 2)
-    return np.take_along_axis(pts, lowest[:, :, None, None], axis=2)[:, :, 0]
-
-
 def foot_slide(positions: np.ndarray, contacts: np.ndarray) -> tuple[float, int]:
-    """Sum of horizontal per-frame steps (m) of each foot's lowest point over ``contacts`` (T, 2), and their count."""
-    xy = _lowest_foot_xy(positions)
-    steps = np.linalg.norm(np.diff(xy, axis=0), axis=-1)  # (T-1, 2)
+    """Sum of horizontal per-frame steps (m) of each foot's lowest point over ``contacts`` (T, 2), and their count.
+
+    The step from t to t+1 follows the point that is lowest at t (ankle or toe), as
+    quality.foot_skating does: a switch of the lowest point between the two is not a slide.
+    """
+    idx = np.array(FOOT_JOINTS)
+    lowest = np.argmin(foot_heights(positions), axis=-1)[:-1]  # (T-1, 2)
+    pts = positions[:, idx, :2]  # (T, 2 feet, 2 points, 2)
+    pick = lowest[:, :, None, None]
+    now = np.take_along_axis(pts[:-1], pick, axis=2)[:, :, 0]
+    after = np.take_along_axis(pts[1:], pick, axis=2)[:, :, 0]
+    steps = np.linalg.norm(after - now, axis=-1)  # (T-1, 2)
     planted = contacts[1:] & contacts[:-1]
     return float(steps[planted].sum()), int(planted.sum())
 
