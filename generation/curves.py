@@ -4,7 +4,8 @@
 
 Tokenizer runs: every loss term, perplexity and dead-code resets per step (a 50-step running mean over the
 raw points) and the held-out MPJPE per epoch. Evaluator runs: the InfoNCE loss and in-batch top-1
-per step, and held-out R@1/R@3 per epoch.
+per step, and held-out R@1/R@3 per epoch. Generator runs: the motion-token loss, the learning rate
+and tokens per second per step.
 """
 
 from __future__ import annotations
@@ -37,23 +38,30 @@ def plot_history(history: dict, out: str | Path, title: str = "") -> Path:
         raise ValueError("the history has no training steps")
     steps = [h["step"] for h in train]
     tokenizer = "recon" in train[0]
-    panels = (["recon", "vel", "root_rot", "root_pos", "commit"], ["perplexity"], ["mpjpe_mm", "root_error_mm"]) \
-        if tokenizer else (["loss"], ["batch_top1"], ["r1", "r3"])
+    if tokenizer:
+        panels = (["recon", "vel", "root_rot", "root_pos", "commit"], ["perplexity"], ["mpjpe_mm", "root_error_mm"])
+    elif "batch_top1" in train[0]:
+        panels = (["loss"], ["batch_top1"], ["r1", "r3"])
+    else:  # the generator: no held-out evaluation during training
+        panels = (["loss"], ["lr"], [])
     fig, axes = plt.subplots(1, 3, figsize=(15, 4))
     for name in panels[0]:
         axes[0].plot(steps, _smooth([h[name] for h in train]), label=name)
     axes[0].set_yscale("log")
-    axes[0].set_title("loss terms (50-step mean)" if tokenizer else "InfoNCE loss (50-step mean)")
+    axes[0].set_title("loss terms (50-step mean)" if tokenizer else "loss (50-step mean)")
     for name in panels[1]:
         axes[1].plot(steps, _smooth([h[name] for h in train]), label=name)
     if tokenizer:
         usage = axes[1].twinx()
         usage.plot(steps, _smooth([h["codes_reset"] for h in train]), color="gray", label="dead codes re-drawn")
         usage.legend(loc="lower right")
-    axes[1].set_title("codebook perplexity" if tokenizer else "in-batch top-1")
+    axes[1].set_title("codebook perplexity" if tokenizer else panels[1][0])
     for name in panels[2]:
         axes[2].plot([h["step"] for h in evals], [h[name] for h in evals], marker="o", label=name)
     axes[2].set_title("held-out (test split)")
+    if not panels[2]:
+        axes[2].plot(steps, _smooth([h["tokens_per_s"] for h in train]), label="tokens/s")
+        axes[2].set_title("throughput (50-step mean)")
     for ax in axes:
         ax.set_xlabel("step")
         ax.legend(loc="upper right" if ax is not axes[1] else "upper left")
