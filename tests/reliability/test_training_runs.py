@@ -122,6 +122,8 @@ def test_ctrl_c_finishes_the_iteration_and_checkpoints(tmp_path, monkeypatch):
         return update(batch)
 
     monkeypatch.setattr(trainer, "_update", update_then_interrupt)
+    # What the process had before: the default handler, or SIG_IGN under `nohup ... &` (a background CI run).
+    before = signal.getsignal(signal.SIGINT)
     with pytest.raises(TrainingInterrupted, match="interrupted at iteration 2"):
         trainer.train(progress=False)
     trainer.close()
@@ -129,7 +131,7 @@ def test_ctrl_c_finishes_the_iteration_and_checkpoints(tmp_path, monkeypatch):
     assert state["iteration"] == 2 and len(state["history"]) == 2
     assert load_checkpoint(run / POLICY_NAME)["iteration"] == 2
     assert len(json.loads((run / HISTORY_NAME).read_text())) == 2
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # restored
+    assert signal.getsignal(signal.SIGINT) is before  # restored
 
     resumed = Trainer(_config(run, 3), resume=True)
     assert resumed.iteration == 2
