@@ -1,12 +1,87 @@
-"""What the generation commands share: running one outside ``zerowbc`` (``python -m generation.tokenizer``)."""
+"""What the generation commands share: a training command's steps, and running one outside ``zerowbc``.
+
+Every ``zerowbc <model> train`` (tokenizer, evaluator, vlm) goes the same way:
+:func:`train_config` builds the config (from the run's checkpoint with ``--resume``, the flags given
+overriding it) and checks the dataset before any folder is touched; :func:`run_training` takes the
+run folder's lock, clears what a killed write left, refuses to start over a run unless asked,
+builds the trainer and trains. Bad input is one line with exit status 2, Ctrl-C exit status 130.
+"""
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
+import logging
 import sys
 from collections.abc import Callable, Sequence
+from typing import Any
 
 from zerowbc_envs import cli as env_cli
+
+logger = logging.getLogger(__name__)
+
+
+def train_overrides(args: argparse.Namespace, names: Sequence[str]) -> dict[str, Any]:
+    """The config fields among ``names`` (plus dataset and out_dir) that the command line gave."""
+    fields = (*names, "dataset", "out_dir")
+    return {name: getattr(args, name) for name in fields if getattr(args, name, None) is not None}
+
+
+def train_config(args: argparse.Namespace, overrides: dict[str, Any], *, saved: Callable[[str], Any],
+                 fresh: Callable[[dict[str, Any]], Any], default_out_dir: str):
+    """The run's config: the checkpoint's with ``--resume`` (flags override it), else ``fresh(overrides)``."""
+    from generation.data.reader import split_files
+
+    try:
+        if args.resume:
+            config = dataclasses.replace(saved(overrides.get("out_dir", default_out_dir)), **overrides)
+        else:
+            config = fresh(overrides)
+        if not config.dataset:
+            raise ValueError("--dataset is required (a folder built by `python -m generation.data.dataset`)")
+        split_files(config.dataset, "train")  # a missing dataset fails before the run folder is touched
+    except (TypeError, ValueError, FileNotFoundError) as error:  # DatasetError and StateError included
+        raise env_cli.CLIError(str(error)) from error
+    return config
+
+
+def load_motions(dataset: str, split: str, sources: Sequence[str] | None = None):
+    from generation.data.reader import DatasetError, read_motions
+
+    try:
+        return read_motions(dataset, split, sources=sources)
+    except DatasetError as error:
+        raise env_cli.CLIError(str(error)) from error
+
+
+def run_training(args: argparse.Namespace, command: str, config: Any, *, checkpoint_name: str,
+                 run_files: tuple[str, ...], build: Callable[[], Any], describe: Callable[[Any], str]) -> int:
+    """Lock and check the run folder, ``build()`` the trainer, log ``describe(trainer)``, train."""
+    from generation.train_loop import TrainingInterrupted
+    from zerowbc_envs.utils.run_dir import RunFolderError, RunLock, check_new_run, clean_temporary_files
+
+    logging.getLogger("generation").setLevel(logging.WARNING if args.quiet else logging.INFO)
+    try:
+        with RunLock(config.out_dir):
+            for path in clean_temporary_files(config.out_dir):
+                logger.info("removed %s, left by an interrupted write", path.name)
+            check_new_run(config.out_dir, checkpoint_name, resume=args.resume, init_from=None, force=args.force,
+                          run_files=run_files)
+            trainer = build()
+            if trainer.step >= trainer.total_steps:
+                raise env_cli.CLIError(f"the run in {config.out_dir} is already at step {trainer.step} of "
+                                       f"{trainer.total_steps}; pass --epochs above {config.epochs} to continue")
+            logger.info("%s: %s, step %d of %d, in %s", command, describe(trainer), trainer.step, trainer.total_steps,
+                        config.out_dir)
+            try:
+                trainer.train(progress=not args.quiet)
+            except TrainingInterrupted as interrupted:
+                print(f"zerowbc {command} train: {interrupted}", file=sys.stderr)
+                return 130
+    # A checkpoint or model folder that does not fit (StateError, VocabError, DatasetError are ValueErrors).
+    except (RunFolderError, FileNotFoundError, ValueError) as error:
+        raise env_cli.CLIError(str(error)) from error
+    return 0
 
 
 def standalone_main(command: str, add_parser: Callable[[argparse._SubParsersAction], None],

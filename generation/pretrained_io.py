@@ -39,18 +39,23 @@ def write_folder(directory: str | os.PathLike, doc: dict[str, Any], state: dict[
         tensors = {k: v.detach().cpu().contiguous() for k, v in state.items()}
         save_file(tensors, str(tmp / WEIGHTS_NAME), metadata={"format": str(doc.get("format", ""))})
         os.chmod(tmp, 0o755)
-        old = None
-        if target.exists():
-            # A directory cannot be renamed over a non-empty one: move the old aside first.
-            old = Path(tempfile.mkdtemp(dir=target.parent, prefix=f".{target.name}.", suffix=".old"))
-            os.replace(target, old / "prev")
-        os.replace(tmp, target)
-        if old is not None:
-            shutil.rmtree(old, ignore_errors=True)
+        replace_folder(tmp, target)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
     return target
+
+
+def replace_folder(tmp: Path, target: Path) -> None:
+    """Rename the finished folder ``tmp`` onto ``target``, replacing what is there."""
+    # A directory cannot be renamed over a non-empty one: move the old one aside first.
+    old = None
+    if target.exists():
+        old = Path(tempfile.mkdtemp(dir=target.parent, prefix=f".{target.name}.", suffix=".old"))
+        os.replace(target, old / "prev")
+    os.replace(tmp, target)
+    if old is not None:
+        shutil.rmtree(old, ignore_errors=True)
 
 
 def read_config(directory: str | os.PathLike) -> dict[str, Any]:

@@ -10,76 +10,30 @@ mean ± 95 % interval over 20 repetitions.
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
-import logging
 import sys
 
-from generation.cli_common import standalone_main
-from generation.train_loop import TrainingInterrupted
+from generation.cli_common import load_motions, run_training, standalone_main, train_config, train_overrides
 from zerowbc_envs import cli as env_cli
-
-logger = logging.getLogger(__name__)
 
 _OVERRIDES = (("epochs", int), ("batch_size", int), ("lr", float), ("temperature", float), ("seed", int),
               ("torch_threads", int), ("checkpoint_every", int), ("eval_clips", int))
 
 
-def _motions(dataset: str, split: str, sources=None):
-    from generation.data.reader import DatasetError, read_motions
-
-    try:
-        return read_motions(dataset, split, sources=sources)
-    except DatasetError as error:
-        raise env_cli.CLIError(str(error)) from error
-
-
 def cmd_train(args: argparse.Namespace) -> int:
     from generation.evaluator import training as tr
-    from generation.training_state import StateError
-    from zerowbc_envs.utils.run_dir import RunFolderError, RunLock, check_new_run, clean_temporary_files
 
-    logging.getLogger("generation").setLevel(logging.WARNING if args.quiet else logging.INFO)
-    overrides = {name: getattr(args, name) for name, _ in _OVERRIDES if getattr(args, name) is not None}
-    for name in ("dataset", "out_dir"):
-        if getattr(args, name) is not None:
-            overrides[name] = getattr(args, name)
-    try:
-        if args.resume:
-            config = dataclasses.replace(tr.saved_config(overrides.get("out_dir", tr.EvaluatorTrainConfig().out_dir)),
-                                         **overrides)
-        else:
-            config = tr.EvaluatorTrainConfig(**overrides)
-        if not config.dataset:
-            raise ValueError("--dataset is required (a folder built by `python -m generation.data.dataset`)")
-    except (TypeError, ValueError, FileNotFoundError) as error:
-        raise env_cli.CLIError(str(error)) from error
-    from generation.data.reader import DatasetError, split_files
+    config = train_config(args, train_overrides(args, [name for name, _ in _OVERRIDES]), saved=tr.saved_config,
+                          fresh=lambda o: tr.EvaluatorTrainConfig(**o),
+                          default_out_dir=tr.EvaluatorTrainConfig().out_dir)
 
-    try:  # the dataset is checked before the run folder is touched
-        split_files(config.dataset, "train")
-    except DatasetError as error:
-        raise env_cli.CLIError(str(error)) from error
-    try:
-        with RunLock(config.out_dir):
-            clean_temporary_files(config.out_dir)
-            check_new_run(config.out_dir, tr.CHECKPOINT_NAME, resume=args.resume, init_from=None, force=args.force,
-                          run_files=tr.RUN_FILES)
-            trainer = tr.EvaluatorTrainer(config, _motions(config.dataset, "train"), _motions(config.dataset, "test"),
-                                          resume=args.resume)
-            if trainer.step >= trainer.total_steps:
-                raise env_cli.CLIError(f"the run in {config.out_dir} is already at step {trainer.step}; "
-                                       f"pass --epochs above {config.epochs} to continue")
-            logger.info("evaluator: %d training motions, %d steps per epoch, step %d of %d", len(trainer.features),
-                        trainer.steps_per_epoch, trainer.step, trainer.total_steps)
-            try:
-                trainer.train(progress=not args.quiet)
-            except TrainingInterrupted as interrupted:
-                print(f"zerowbc evaluator train: {interrupted}", file=sys.stderr)
-                return 130
-    except (StateError, RunFolderError, FileNotFoundError, ValueError) as error:
-        raise env_cli.CLIError(str(error)) from error
-    return 0
+    def build() -> tr.EvaluatorTrainer:
+        return tr.EvaluatorTrainer(config, load_motions(config.dataset, "train"), load_motions(config.dataset, "test"),
+                                   resume=args.resume)
+
+    return run_training(args, "evaluator", config, checkpoint_name=tr.CHECKPOINT_NAME, run_files=tr.RUN_FILES,
+                        build=build, describe=lambda t: f"{len(t.features)} training motions, "
+                                                        f"{t.steps_per_epoch} steps per epoch")
 
 
 def cmd_score(args: argparse.Namespace) -> int:
@@ -90,7 +44,7 @@ def cmd_score(args: argparse.Namespace) -> int:
         evaluator = MotionTextEvaluator.from_pretrained(args.evaluator)
     except ValueError as error:
         raise env_cli.CLIError(str(error)) from error
-    motions = _motions(args.dataset, args.split, args.source)
+    motions = load_motions(args.dataset, args.split, args.source)
     try:
         report = score_real(evaluator, motions, repetitions=args.repetitions, seed=args.seed)
     except ValueError as error:

@@ -11,81 +11,31 @@ checkpoint of the last finished step and exits with 130.
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
-import logging
 import sys
 
-from generation.cli_common import standalone_main
-from generation.train_loop import TrainingInterrupted
+from generation.cli_common import load_motions, run_training, standalone_main, train_config, train_overrides
 from zerowbc_envs import cli as env_cli
-
-logger = logging.getLogger(__name__)
 
 _OVERRIDES = (("epochs", int), ("batch_size", int), ("window", int), ("lr", float), ("seed", int),
               ("torch_threads", int), ("checkpoint_every", int), ("eval_every", int), ("eval_clips", int),
               ("max_train_clips", int), ("device", str))
 
 
-def _load_motions(dataset: str, split: str, sources: list[str] | None = None):
-    from generation.data.reader import DatasetError, read_motions
-
-    try:
-        return read_motions(dataset, split, sources=sources)
-    except DatasetError as error:
-        raise env_cli.CLIError(str(error)) from error
-
-
 def cmd_train(args: argparse.Namespace) -> int:
     from generation.tokenizer import training as tr
-    from generation.training_state import StateError
-    from zerowbc_envs.utils.run_dir import RunFolderError, RunLock, check_new_run, clean_temporary_files
 
-    logging.getLogger("generation").setLevel(logging.WARNING if args.quiet else logging.INFO)
-    overrides = {name: getattr(args, name) for name, _ in _OVERRIDES if getattr(args, name) is not None}
-    for name in ("dataset", "out_dir"):
-        if getattr(args, name) is not None:
-            overrides[name] = getattr(args, name)
-    try:
-        if args.resume:
-            base = tr.saved_config(overrides.get("out_dir", tr.TokenizerTrainConfig().out_dir))
-            config = dataclasses.replace(base, **overrides)
-        else:
-            config = tr.TokenizerTrainConfig.preset(args.preset, **overrides)
-        if not config.dataset:
-            raise ValueError("--dataset is required (a folder built by `python -m generation.data.dataset`)")
-    except (TypeError, ValueError, FileNotFoundError) as error:
-        raise env_cli.CLIError(str(error)) from error
-    from generation.data.reader import DatasetError, split_files
+    config = train_config(args, train_overrides(args, [name for name, _ in _OVERRIDES]), saved=tr.saved_config,
+                          fresh=lambda o: tr.TokenizerTrainConfig.preset(args.preset, **o),
+                          default_out_dir=tr.TokenizerTrainConfig().out_dir)
 
-    try:  # the dataset is checked before the run folder is touched
-        split_files(config.dataset, "train")
-    except DatasetError as error:
-        raise env_cli.CLIError(str(error)) from error
-    try:
-        with RunLock(config.out_dir):
-            for path in clean_temporary_files(config.out_dir):
-                logger.info("removed %s, left by an interrupted write", path.name)
-            check_new_run(config.out_dir, tr.CHECKPOINT_NAME, resume=args.resume, init_from=None, force=args.force,
-                          run_files=tr.RUN_FILES)
-            train = _load_motions(config.dataset, "train")
-            heldout = _load_motions(config.dataset, "test")
-            trainer = tr.TokenizerTrainer(config, train, heldout, resume=args.resume)
-            if trainer.step >= trainer.total_steps:
-                raise env_cli.CLIError(f"the run in {config.out_dir} is already at step {trainer.step} of "
-                                       f"{trainer.total_steps}; pass --epochs above {config.epochs} to continue")
-            logger.info("tokenizer %s: %d training clips, %d steps per epoch, step %d of %d, in %s", config.model,
-                        len(trainer.data.lengths), trainer.steps_per_epoch, trainer.step, trainer.total_steps, config.out_dir)
-            try:
-                trainer.train(progress=not args.quiet)
-            except TrainingInterrupted as interrupted:
-                print(f"zerowbc tokenizer train: {interrupted}", file=sys.stderr)
-                return 130
-    except (StateError, RunFolderError, FileNotFoundError) as error:
-        raise env_cli.CLIError(str(error)) from error
-    except ValueError as error:  # a config that does not fit the data (window, device)
-        raise env_cli.CLIError(str(error)) from error
-    return 0
+    def build() -> tr.TokenizerTrainer:
+        return tr.TokenizerTrainer(config, load_motions(config.dataset, "train"), load_motions(config.dataset, "test"),
+                                   resume=args.resume)
+
+    return run_training(args, "tokenizer", config, checkpoint_name=tr.CHECKPOINT_NAME, run_files=tr.RUN_FILES,
+                        build=build, describe=lambda t: f"{config.model} preset, {len(t.data.lengths)} training "
+                                                        f"clips, {t.steps_per_epoch} steps per epoch")
 
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
@@ -96,7 +46,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         model = load_pretrained(args.tokenizer)
     except ValueError as error:
         raise env_cli.CLIError(str(error)) from error
-    motions = _load_motions(args.dataset, args.split, args.source)
+    motions = load_motions(args.dataset, args.split, args.source)
     if args.max_clips:
         motions = motions[: args.max_clips]
     metrics = reconstruction_metrics(model, motions)

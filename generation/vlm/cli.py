@@ -12,13 +12,11 @@ last finished step and exits with 130.
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import logging
 import sys
 from pathlib import Path
 
-from generation.cli_common import standalone_main
-from generation.train_loop import TrainingInterrupted
+from generation.cli_common import run_training, standalone_main, train_config, train_overrides
 from zerowbc_envs import cli as env_cli
 
 logger = logging.getLogger(__name__)
@@ -31,67 +29,38 @@ _OVERRIDES = (("stage", str), ("model", str), ("motion_tokenizer", str), ("epoch
 
 
 def cmd_train(args: argparse.Namespace) -> int:
-    from generation.data.reader import DatasetError, split_files
-    from generation.training_state import StateError
     from generation.vlm import training as tr
-    from generation.vlm.vocab import VocabError
-    from zerowbc_envs.utils.run_dir import RunFolderError, RunLock, check_new_run, clean_temporary_files
 
-    logging.getLogger("generation").setLevel(logging.WARNING if args.quiet else logging.INFO)
-    overrides = {name: getattr(args, name) for name, _ in _OVERRIDES if getattr(args, name) is not None}
-    for name in ("dataset", "out_dir"):
-        if getattr(args, name) is not None:
-            overrides[name] = getattr(args, name)
+    overrides = train_overrides(args, [name for name, _ in _OVERRIDES])
     if args.source:
         overrides["sources"] = tuple(args.source)
     if args.no_paraphrases:
         overrides["paraphrases"] = False
     if args.gradient_checkpointing:
         overrides["gradient_checkpointing"] = True
-    try:
-        if args.resume:
-            base = tr.saved_config(overrides.get("out_dir", tr.TRAIN_PRESETS[args.preset].out_dir))
-            config = dataclasses.replace(base, **overrides)
-        else:
-            config = tr.VLMTrainConfig.preset(args.preset, **overrides)
-        if not config.dataset:
-            raise ValueError("--dataset is required (a folder built by `python -m generation.data.dataset`)")
-        split_files(config.dataset, "train")  # a missing dataset or model fails before the run folder is touched
-        if not args.resume and config.model != "tiny" and not (Path(config.model) / "config.json").is_file():
-            raise ValueError(f"--model {config.model} is not a model folder (no config.json); stage 2 starts "
-                             f"from a stage-1 run's final/ folder")
-        if not args.resume and config.motion_tokenizer and not Path(config.motion_tokenizer).is_dir():
-            raise ValueError(f"--motion-tokenizer {config.motion_tokenizer}: no such folder (a VQ-VAE trained by "
-                             f"`zerowbc tokenizer train`)")
-    except (TypeError, ValueError, FileNotFoundError) as error:  # DatasetError and StateError included
-        raise env_cli.CLIError(str(error)) from error
-    try:
-        with RunLock(config.out_dir):
-            for path in clean_temporary_files(config.out_dir):
-                logger.info("removed %s, left by an interrupted write", path.name)
-            check_new_run(config.out_dir, tr.CHECKPOINT_NAME, resume=args.resume, init_from=None, force=args.force,
-                          run_files=tr.RUN_FILES)
-            trainer = tr.VLMTrainer(config, resume=args.resume)
-            if trainer.step >= trainer.total_steps:
-                raise env_cli.CLIError(f"the run in {config.out_dir} is already at step {trainer.step} of "
-                                       f"{trainer.total_steps}; pass --epochs above {config.epochs} to continue")
-            trained = sum(p.numel() for p in trainer.parameters.values())
-            total = sum(p.numel() for p in trainer.generator.model.parameters())
-            logger.info("vlm %s from %s: %d rows of %s, %d steps per epoch, step %d of %d, %.2f M of %.2f M "
-                        "parameters trained, in %s", config.stage, trainer.start_folder, len(trainer.rows),
-                        "+".join(config.sources), trainer.steps_per_epoch, trainer.step, trainer.total_steps,
-                        trained / 1e6, total / 1e6, config.out_dir)
-            try:
-                trainer.train(progress=not args.quiet)
-            except TrainingInterrupted as interrupted:
-                print(f"zerowbc vlm train: {interrupted}", file=sys.stderr)
-                return 130
-    except (StateError, RunFolderError, DatasetError, VocabError, FileNotFoundError) as error:
-        raise env_cli.CLIError(str(error)) from error
-    except ValueError as error:  # a config that does not fit the data or the model folder
-        raise env_cli.CLIError(str(error)) from error
-    logger.info("trained generator written to %s", trainer.out_dir / tr.FINAL_DIR)
-    return 0
+    config = train_config(args, overrides, saved=tr.saved_config,
+                          fresh=lambda o: tr.VLMTrainConfig.preset(args.preset, **o),
+                          default_out_dir=tr.TRAIN_PRESETS[args.preset].out_dir)
+    # The starting folders are checked before the run folder is touched, too.
+    if not args.resume and config.model != "tiny" and not (Path(config.model) / "config.json").is_file():
+        raise env_cli.CLIError(f"--model {config.model} is not a model folder (no config.json); stage 2 starts "
+                               f"from a stage-1 run's final/ folder")
+    if not args.resume and config.motion_tokenizer and not Path(config.motion_tokenizer).is_dir():
+        raise env_cli.CLIError(f"--motion-tokenizer {config.motion_tokenizer}: no such folder (a VQ-VAE trained by "
+                               f"`zerowbc tokenizer train`)")
+
+    def describe(trainer: tr.VLMTrainer) -> str:
+        trained = sum(p.numel() for p in trainer.parameters.values())
+        total = sum(p.numel() for p in trainer.generator.model.parameters())
+        return (f"{config.stage} from {trainer.start_folder}, {len(trainer.rows)} rows of {'+'.join(config.sources)}, "
+                f"{trainer.steps_per_epoch} steps per epoch, {trained / 1e6:.2f} M of {total / 1e6:.2f} M parameters "
+                f"trained")
+
+    status = run_training(args, "vlm", config, checkpoint_name=tr.CHECKPOINT_NAME, run_files=tr.RUN_FILES,
+                          build=lambda: tr.VLMTrainer(config, resume=args.resume), describe=describe)
+    if status == 0:
+        logger.info("trained generator written to %s", Path(config.out_dir) / tr.FINAL_DIR)
+    return status
 
 
 def add_parser(commands: argparse._SubParsersAction) -> None:

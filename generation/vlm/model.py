@@ -41,6 +41,7 @@ from PIL import Image
 from transformers import GenerationConfig, LogitsProcessorList, Qwen2_5_VLConfig, Qwen2_5_VLForConditionalGeneration
 from transformers.utils import logging as hf_logging
 
+from generation.pretrained_io import replace_folder
 from generation.smpl.motion import SMPLMotion
 from generation.tokenizer.model import MotionVQVAE
 from generation.vlm.config import GeneratorArch, token_ids
@@ -215,7 +216,7 @@ class MotionGenerator:
                    "codebook_size": self.vocab.codebook_size, "motion_start_id": self.vocab.start_id}
             (tmp / SETTINGS_NAME).write_text(json.dumps(doc, indent=2, sort_keys=True) + "\n")
             os.chmod(tmp, 0o755)
-            _replace_folder(tmp, target)
+            replace_folder(tmp, target)
         except BaseException:
             shutil.rmtree(tmp, ignore_errors=True)
             raise
@@ -409,14 +410,3 @@ def _qwen_settings(root: Path) -> GeneratorSettings:
             low = int(doc.get("min_pixels", size.get("shortest_edge", low)))
             high = int(doc.get("max_pixels", size.get("longest_edge", high)))
     return GeneratorSettings(max_pixels=high, min_pixels=low)
-
-
-def _replace_folder(tmp: Path, target: Path) -> None:
-    # A directory cannot be renamed over a non-empty one: move the old one aside first.
-    old = None
-    if target.exists():
-        old = Path(tempfile.mkdtemp(dir=target.parent, prefix=f".{target.name}.", suffix=".old"))
-        os.replace(target, old / "prev")
-    os.replace(tmp, target)
-    if old is not None:
-        shutil.rmtree(old, ignore_errors=True)
