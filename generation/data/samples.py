@@ -178,7 +178,7 @@ def make_sample(stream: str, index: int, options: SampleOptions, renderer: Any =
         except ValueError:  # a layout too long for the 15 s limit: draw another
             continue
         origin = start_pose(generated.motion)
-        record = _accept(stream, staged, camera, origin, renderer)
+        record = checked_view(stream, staged, camera, origin, renderer)
         if record is not None:
             break
     else:
@@ -186,7 +186,7 @@ def make_sample(stream: str, index: int, options: SampleOptions, renderer: Any =
     return _finish(stream, index, generated, staged, camera, origin, record, options, retargeter)
 
 
-def _accept(stream: str, staged: StagedScene, camera: ChestCamera | None, origin: Pose2D,
+def checked_view(stream: str, staged: StagedScene, camera: ChestCamera | None, origin: Pose2D,
             renderer: Any) -> dict[str, Any] | None:
     """Image fields of a sample whose view passes the checks (None when it fails; text-only: no image)."""
     if camera is None:

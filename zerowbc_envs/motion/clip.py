@@ -41,7 +41,7 @@ robot's own kinematics.
 from __future__ import annotations
 
 import os
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 
 import numpy as np
@@ -272,3 +272,27 @@ def reorder_joints(values: np.ndarray, names: list[str] | tuple[str, ...]) -> np
 
 def field_names() -> tuple[str, ...]:
     return tuple(f.name for f in fields(MotionClip))
+
+
+_VELOCITY_FIELDS = ("joint_vel", "root_lin_vel", "root_ang_vel", "body_lin_vel_w", "body_ang_vel_w")
+
+
+def hold_last_frame(clip: MotionClip, seconds: float) -> MotionClip:
+    """``clip`` followed by its last pose held still for ``seconds`` (all velocities zero there), e.g.
+    so that a tracker stays seated or settles after a generated motion ends."""
+    if not (np.isfinite(seconds) and 0 <= seconds <= MAX_DURATION_S):
+        raise ValueError(f"hold seconds must be in [0, {MAX_DURATION_S}], got {seconds}")
+    extra = int(round(seconds * clip.fps))
+    if extra == 0:
+        return clip
+    arrays = {}
+    for key in _ARRAY_FIELDS:
+        value = getattr(clip, key)
+        tail = np.repeat(value[-1:], extra, axis=0)
+        if key in _VELOCITY_FIELDS:
+            tail[:] = 0.0
+        if key == "g_inter":
+            tail[:, G_INTER_LAYOUT["lin_vel"]] = 0.0
+            tail[:, G_INTER_LAYOUT["root_ang_vel"]] = 0.0
+        arrays[key] = np.concatenate((value, tail), axis=0)
+    return replace(clip, **arrays)

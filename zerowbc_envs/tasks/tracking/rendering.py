@@ -24,6 +24,22 @@ def _add_markers(scene: mujoco.MjvScene, positions: np.ndarray) -> None:
         scene.ngeom += 1
 
 
+_SEGMENT_RGBA = np.array([0.95, 0.55, 0.1, 0.8], dtype=np.float32)
+_SEGMENT_RADIUS = 0.02
+
+
+def _add_segments(scene: mujoco.MjvScene, segments: np.ndarray) -> None:
+    """Capsules between point pairs (S, 2, 3), e.g. a human skeleton's bones."""
+    for start, end in np.asarray(segments, dtype=np.float64):
+        if scene.ngeom >= scene.maxgeom:
+            return
+        geom = scene.geoms[scene.ngeom]
+        mujoco.mjv_initGeom(geom, type=mujoco.mjtGeom.mjGEOM_CAPSULE, size=np.zeros(3), pos=np.zeros(3),
+                            mat=np.eye(3).reshape(-1), rgba=_SEGMENT_RGBA)
+        mujoco.mjv_connector(geom, mujoco.mjtGeom.mjGEOM_CAPSULE, _SEGMENT_RADIUS, start, end)
+        scene.ngeom += 1
+
+
 class OffscreenRenderer:
     """RGB frames from a named camera; works headless with MUJOCO_GL=egl (or osmesa)."""
 
@@ -38,9 +54,13 @@ class OffscreenRenderer:
         self._option = mujoco.MjvOption()
 
     def render(self, data: mujoco.MjData, camera: str, markers: np.ndarray | None = None,
-               model: mujoco.MjModel | None = None, segmentation: bool = False) -> np.ndarray:
+               model: mujoco.MjModel | None = None, segmentation: bool = False,
+               segments: np.ndarray | None = None) -> np.ndarray:
         """RGB (H, W, 3) uint8, or with ``segmentation`` (H, W, 2) int32: the object id and the object
         type (``mjtObj``, geoms are ``mjOBJ_GEOM``) seen at each pixel, -1 for none.
+
+        ``markers``: points (N, 3) drawn as green spheres; ``segments``: point pairs (S, 2, 3) drawn
+        as orange capsules (a reference human's bones).
 
         ``model``: the model of ``data`` when it is not the renderer's (a sub-environment's own copy
         with resized props); it must share the renderer model's assets."""
@@ -56,6 +76,8 @@ class OffscreenRenderer:
                                    self._renderer.scene)
         if markers is not None and not segmentation:
             _add_markers(self._renderer.scene, markers)
+        if segments is not None and not segmentation:
+            _add_segments(self._renderer.scene, segments)
         if not segmentation:
             return self._renderer.render().copy()
         self._renderer.enable_segmentation_rendering()
