@@ -298,3 +298,19 @@ def test_vector_env_with_scenes_equals_single_envs():
         np.testing.assert_array_equal(term_a | trunc_a, term_b | trunc_b)
     native.close()
     reference.close()
+
+
+def test_a_scene_with_parked_props_still_renders_the_robot():
+    # Parked props lie far away; the model's extent once grew with them and the near clip plane
+    # (0.01 x extent, 5 m) hid everything close to the camera, the robot included.
+    clip = still_clip(g1_data.default_joint_pos(), (0.0, 0.0, 0.79), "stand", SceneSpec(props=(sofa(2.0),)))
+    config = dataclasses.replace(EXACT, render_size=(120, 160))
+    env = gym.make("ZeroWBC/G1InteractiveTracking-v0", config=config, motions=[clip], render_mode="rgb_array")
+    env.reset(seed=0)
+    model = env.unwrapped.core.physics.models[0]
+    assert model.stat.extent < 10.0
+    seg = env.unwrapped.render_camera("tracking", segmentation=True)
+    geoms = seg[..., 0][seg[..., 1] == int(mujoco.mjtObj.mjOBJ_GEOM)]
+    robot = robot_body_ids(model)
+    assert np.isin(model.geom_bodyid[geoms], list(robot)).sum() > 200  # the robot fills a few hundred pixels
+    env.close()

@@ -63,6 +63,10 @@ class TaskScenes:
             self.clip_props.append(props)
             self.clip_key[c] = keys.setdefault(tuple(props), len(keys))
         spec = g1.build_g1_spec(config.robot_mjcf)
+        if not self.pool.is_empty:
+            # The parked props lie hundreds of metres away; left to the compiler, the model's extent
+            # would grow with them, and the renderer's near clip (0.01 x extent) would hide the robot.
+            spec.stat.extent, spec.stat.center = _robot_statistic(config.robot_mjcf)
         add_pool(spec, self.pool)
         self.sensor_pairs = _add_prop_contact_sensors(spec, self.pool, dict(cfg.allowed_contacts))
         self.model = spec.compile()
@@ -102,6 +106,13 @@ class TaskScenes:
         mocap_pos, mocap_quat = np.zeros((self.model.nmocap, 3)), np.zeros((self.model.nmocap, 4))
         self.layout.place(self.clip_props[clip], qpos, qvel, mocap_pos, mocap_quat)
         return mocap_pos, mocap_quat
+
+
+@functools.lru_cache(maxsize=8)
+def _robot_statistic(robot_mjcf: str | None) -> tuple[float, np.ndarray]:
+    """The robot model's own extent and centre (what the compiler finds without props)."""
+    model = g1.build_g1_spec(robot_mjcf).compile()
+    return float(model.stat.extent), model.stat.center.copy()
 
 
 def _add_prop_contact_sensors(spec: mujoco.MjSpec, pool: PropPool,
