@@ -182,6 +182,14 @@ def build_parser() -> argparse.ArgumentParser:
     add_tokenizer_commands(commands)
     add_evaluator_commands(commands)
     add_vlm_commands(commands)
+
+    from generation.server.cli import add_parser as add_serve_command
+
+    add_serve_command(commands)
+
+    from agents.run_task import add_parser as add_run_command
+
+    add_run_command(commands)
     return parser
 
 

@@ -33,6 +33,7 @@ import torch
 from generation.data.reader import read_split, row_motion
 from generation.evaluator.model import MotionTextEvaluator
 from generation.evaluator.scoring import score_generated, score_real
+from generation.pipeline.trial import NEUTRAL_INSTRUCTION
 from generation.smpl.motion import forward_kinematics
 from generation.vlm.model import MotionGenerator
 from zerowbc_envs.utils.atomic import atomic_write_text
@@ -40,7 +41,6 @@ from zerowbc_envs.utils.atomic import atomic_write_text
 TEST_SETS = ("ego_interaction", "ego_general")
 INPUTS = ("image+text", "text", "image")
 COLUMNS = ("fid", "r3", "mm_dist", "diversity")
-NEUTRAL_INSTRUCTION = "do what the scene in front of you calls for"
 
 
 def _row(text: str) -> tuple[str, str, str]:

@@ -42,6 +42,8 @@ from zerowbc_envs.tasks.tracking.env import G1InteractiveTrackingEnv
 from zerowbc_envs.tasks.tracking.rendering import OffscreenRenderer
 
 MODALITIES: tuple[str, ...] = ("image_text", "text", "image")
+# The image-only rows replace every instruction by this one sentence (the prompt needs some text).
+NEUTRAL_INSTRUCTION = "do what the scene in front of you calls for"
 Policy = Callable[[Any, dict], np.ndarray]  # (env, observation) -> action, as agents.policies
 
 
@@ -111,15 +113,25 @@ class TrialResult:
                 "seconds": {k: round(v, 3) for k, v in self.seconds.items()}}
 
 
-def generate(generator, image: np.ndarray | None, instruction: str, modality: str = "image_text",
-             max_tokens: int | None = None) -> Generated:
-    """The generator's motion for one view and instruction, under a modality of the ablation."""
+GenerateFn = Callable[[np.ndarray | None, str, int | None], Generated]  # (image, instruction, max_tokens)
+
+
+def local_generation(generator) -> GenerateFn:
+    """Generation in this process, with a :class:`generation.vlm.model.MotionGenerator`."""
+    return lambda image, instruction, max_tokens: generate(generator, image, instruction, max_tokens)
+
+
+def ablate(image: np.ndarray | None, instruction: str, modality: str) -> tuple[np.ndarray | None, str]:
+    """What the generator sees under a modality of the paper's ablation."""
     if modality not in MODALITIES:
         raise ValueError(f"modality must be one of {MODALITIES}, got {modality!r}")
-    seen_image = None if modality == "text" else image
-    seen_text = "" if modality == "image" else instruction
+    return (None if modality == "text" else image), (NEUTRAL_INSTRUCTION if modality == "image" else instruction)
+
+
+def generate(generator, image: np.ndarray | None, instruction: str, max_tokens: int | None = None) -> Generated:
+    """The generator's motion tokens for one view (or None) and instruction, decoded to an SMPL motion."""
     t0 = time.perf_counter()
-    answer = generator.generate_tokens(seen_image, seen_text, max_tokens=max_tokens)
+    answer = generator.generate_tokens(image, instruction, max_tokens=max_tokens)
     t1 = time.perf_counter()
     if len(answer.codes) == 0:
         raise RuntimeError("the generator answered without motion tokens")
@@ -210,12 +222,17 @@ def _frame(env: G1InteractiveTrackingEnv, renderer: OffscreenRenderer, bones: np
     return image if inset is None else inset(image, env.render_camera("chest_camera"))
 
 
-def run_trial(trial: Trial, image: np.ndarray, generator, policy: Policy | None, config: PipelineConfig | None = None,
-              retargeter: Retargeter | None = None, variant: str = "ours", video: bool = False,
-              inset: Callable | None = None) -> TrialResult:
-    """Generate, retarget, judge the reference, and (with a policy) track and judge the physical trial."""
+def run_trial(trial: Trial, image: np.ndarray, generate_fn: GenerateFn, policy: Policy | None,
+              config: PipelineConfig | None = None, retargeter: Retargeter | None = None, variant: str = "ours",
+              video: bool = False, inset: Callable | None = None) -> TrialResult:
+    """Generate, retarget, judge the reference, and (with a policy) track and judge the physical trial.
+
+    ``generate_fn``: :func:`local_generation` of a generator, or a client of the generation server.
+    """
     config = config or PipelineConfig()
-    generated = generate(generator, image, trial.instruction, config.modality, config.max_tokens)
+    seen_image, seen_text = ablate(image, trial.instruction, config.modality)
+    generated = generate_fn(seen_image, seen_text, config.max_tokens)
+    generated.motion.text = trial.instruction
     t0 = time.perf_counter()
     clip = to_clip(generated.motion, trial.staged.spec, config, retargeter)
     seconds = {**generated.seconds, "retargeting": time.perf_counter() - t0}
