@@ -1,0 +1,50 @@
+"""benchmarks/tasks.py: every condition of the task table, resumable results, Wilson intervals."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+from pathlib import Path
+
+import pytest
+
+SCRIPT = Path(__file__).resolve().parents[3] / "benchmarks" / "tasks.py"
+
+
+def load_script():
+    spec = importlib.util.spec_from_file_location("tasks_benchmark", SCRIPT)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_wilson_interval_by_hand():
+    script = load_script()
+    # p = 0.8, n = 10: centre (0.8 + 1.96^2/20) / (1 + 1.96^2/10) = 0.7167,
+    # half 1.96 sqrt(0.016 + 1.96^2/400) / 1.3842 = 0.2266.
+    low, high = script.wilson(8, 10)
+    assert low == pytest.approx(0.4902, abs=1e-3) and high == pytest.approx(0.9433, abs=1e-3)
+    assert script.wilson(0, 5)[0] == 0.0 and script.wilson(5, 5)[1] == 1.0
+
+
+def test_quick_run_fills_every_condition_and_resumes(tmp_path, capsys):
+    script = load_script()
+    argv = ["--quick", "--tasks", "chair_navigation", "--trials", "1", "--out", str(tmp_path)]
+    assert script.main(argv) == 0
+    records = [json.loads(line) for line in (tmp_path / "trials.jsonl").read_text().splitlines()]
+    conditions = {"demo_kin", "demo_tracked", "gen_kin", "interactive", "text_kin", "text_tracked", "image_kin",
+                  "image_tracked"}
+    assert {(r["task"], r["condition"]) for r in records} == {(t, c) for t in ("chair_navigation",)
+                                                              for c in conditions}
+    assert all(isinstance(r["success"], bool) and r["reason"] for r in records)
+    # The procedural demonstrations do the task (the criteria's check).
+    assert all(r["success"] for r in records if r["condition"] == "demo_kin")
+    table = (tmp_path / "tasks.md").read_text()
+    assert "| chair_navigation |" in table and "demonstration, kinematic" in table
+    # A second run finds every result and runs nothing.
+    assert script.main(argv) == 0
+    assert len((tmp_path / "trials.jsonl").read_text().splitlines()) == len(records)
+    assert "0 trials to run" in capsys.readouterr().err
+    # Other settings into the same folder are refused.
+    with pytest.raises(SystemExit, match="other settings"):
+        script.main([*argv, "--hold-s", "1.0"])
