@@ -15,6 +15,7 @@ import dataclasses
 import functools
 import logging
 import sys
+import time
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -86,8 +87,11 @@ def cmd_train(args: argparse.Namespace) -> int:
             trainer.close()
             raise env_cli.CLIError(f"the run in {config.out_dir} is already at iteration {trainer.iteration}; "
                                    f"pass --iterations above it to continue")
-        logger.info("training %s from iteration %d to %d in %s", config.variant, trainer.iteration,
-                    config.iterations, config.out_dir)
+        first, batch = trainer.iteration, config.num_envs * config.steps_per_env
+        print(f"zerowbc train: variant {config.variant} from iteration {first} to {config.iterations}, "
+              f"{config.num_envs} envs x {config.steps_per_env} steps per iteration, only-positive rewards "
+              f"{'on' if config.clip_negative_rewards else 'off'}, into {config.out_dir}", flush=True)
+        start = time.perf_counter()
         try:
             trainer.train(progress=not args.quiet)
         except TrainingInterrupted as interrupted:
@@ -95,6 +99,10 @@ def cmd_train(args: argparse.Namespace) -> int:
             return 130
         finally:
             trainer.close()
+    done = trainer.iteration - first
+    print(f"zerowbc train: {done} iteration{'s' if done != 1 else ''} ({done * batch:,} env steps) in "
+          f"{time.perf_counter() - start:.1f} s, now at iteration {trainer.iteration}; checkpoint "
+          f"{Path(config.out_dir) / CHECKPOINT_NAME}", flush=True)
     return 0
 
 
@@ -110,7 +118,8 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     try:
         results = evaluate(policy, motions=args.motions, clips=args.clip, seed=args.seed,
                            video_dir=Path(args.out) / "videos" if args.videos else None,
-                           episodes=args.episodes, reset_noise_scale=args.reset_noise_scale)
+                           episodes=args.episodes, reset_noise_scale=args.reset_noise_scale,
+                           progress=not args.quiet)
     except ValueError as error:
         raise env_cli.CLIError(str(error)) from error
     json_path, _ = write_results(results, args.out)
@@ -149,6 +158,9 @@ def build_parser() -> argparse.ArgumentParser:
                        ("checkpoint_every", int), ("torch_threads", int),
                        ("reset_noise_scale", float), ("kl_target", float)):
         train.add_argument(f"--{name.replace('_', '-')}", dest=name, type=kind)
+    train.add_argument("--clip-negative-rewards", dest="clip_negative_rewards", action=argparse.BooleanOptionalAction,
+                       help="floor every step reward at 0 (only-positive rewards; the paper does not); default: the "
+                            "resumed run's setting, else on")
     train.add_argument("--lr-bounds", dest="lr_bounds", type=float, nargs=2, metavar=("LOW", "HIGH"),
                        help="range of the KL-adaptive learning rate")
     train.add_argument("--resume", action="store_true", help="continue the run in --out-dir exactly")
@@ -159,7 +171,9 @@ def build_parser() -> argparse.ArgumentParser:
     train.set_defaults(run=_user_errors(cmd_train))
 
     evaluate = commands.add_parser("evaluate", help="run a policy deterministically over a motion set")
-    evaluate.add_argument("--policy", default="feedforward", help="'feedforward' or a checkpoint path")
+    # The same default as the demo's: the shipped tracker when the checkout has one.
+    evaluate.add_argument("--policy", default=default_policy_spec(),
+                          help=f"'feedforward' or a checkpoint path (default here: {default_policy_spec()})")
     evaluate.add_argument("--motions", default="builtin")
     evaluate.add_argument("--clip", action="append", help="evaluate only this clip (repeatable)")
     evaluate.add_argument("--seed", type=int, default=0)

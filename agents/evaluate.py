@@ -4,7 +4,8 @@ Each clip is played from its first frame with no reset noise, no domain randomiz
 observation noise, until it ends or the robot fails; optionally several episodes per clip from
 perturbed start states (the training reset noise, scaled). Reported per clip and as means: MPJPE,
 MPJAE, MPJVE, MPIPE, MPIVE (the episode means of the env's per-step metrics), success (no
-termination) and the fraction of the clip completed.
+termination), how the episode ended (``end_reason`` and ``termination_cause``, the fields and
+values of ``zerowbc demo``'s report) and the fraction of the clip completed.
 """
 
 from __future__ import annotations
@@ -18,6 +19,7 @@ from agents.policies import CheckpointPolicy, Policy
 from zerowbc_envs.metrics import METRIC_NAMES
 from zerowbc_envs.tasks.tracking.config import ResetNoiseConfig, TrackingEnvConfig, ablation
 from zerowbc_envs.tasks.tracking.env import G1InteractiveTrackingEnv
+from zerowbc_envs.tasks.tracking.terminations import episode_end
 from zerowbc_envs.utils.atomic import atomic_path, atomic_write_text
 
 
@@ -42,19 +44,32 @@ def run_episode(env: G1InteractiveTrackingEnv, policy: Policy, clip: str, seed: 
             break
     episode = info["motion_episode"]
     length = env.core.bank.lengths[env.core.bank.names.index(clip)] - 1
+    end_reason, cause = episode_end(terminated, info["termination"])
     return {**{k: float(episode[k]) for k in METRIC_NAMES}, "success": bool(episode["success"]),
             "steps": int(episode["length"]), "completed": float(episode["length"] / max(length, 1)),
-            "termination": next((k for k, v in info["termination"].items() if v), None)}
+            "end_reason": end_reason, "termination_cause": cause}
+
+
+def training_settings(policy: Policy) -> dict | None:
+    """What a checkpoint policy was trained with, as far as it changes what its numbers mean."""
+    if not isinstance(policy, CheckpointPolicy):
+        return None
+    return {"variant": policy.variant, "iteration": policy.iteration,
+            "clip_negative_rewards": policy.clip_negative_rewards}
 
 
 def evaluate(policy: Policy, motions: str = "builtin", clips: list[str] | None = None, seed: int = 0,
-             video_dir: str | Path | None = None, episodes: int = 1, reset_noise_scale: float = 0.0) -> dict:
+             video_dir: str | Path | None = None, episodes: int = 1, reset_noise_scale: float = 0.0,
+             progress: bool = False, desc: str | None = None) -> dict:
     """Run ``policy`` over the clips; returns {"per_clip": {...}, "mean": {...}, ...}.
 
     With ``reset_noise_scale`` > 0 each clip's start state is perturbed (the training reset noise
     times the scale) and ``episodes`` seeds per clip are run; per-clip values are then means over
-    the episodes and ``success`` is the share of episodes without a failure.
+    the episodes, ``success`` is the share of episodes without a failure and ``terminations`` holds
+    each episode's ``termination_cause``. ``progress``: a bar of the episodes on stderr.
     """
+    from tqdm import tqdm
+
     if episodes < 1:
         raise ValueError(f"episodes must be >= 1, got {episodes}")
     if episodes > 1 and reset_noise_scale == 0.0:
@@ -66,25 +81,30 @@ def evaluate(policy: Policy, motions: str = "builtin", clips: list[str] | None =
     if unknown:
         raise ValueError(f"unknown clips {unknown}; available: {list(env.clip_names)}")
     per_clip = {}
+    bar = tqdm(total=len(names) * episodes, desc=desc or policy.name, unit="episode", disable=not progress,
+               dynamic_ncols=True)
     for name in names:
         runs = []
+        bar.set_postfix_str(name, refresh=False)
         for k in range(episodes):
             frames = [] if video_dir and k == 0 else None
             runs.append(run_episode(env, policy, name, seed + k, frames))
             if frames:
                 write_video(Path(video_dir) / f"{name}.mp4", frames, env.metadata["render_fps"])
+            bar.update(1)
         if episodes == 1:
             per_clip[name] = runs[0]
         else:
             per_clip[name] = {**{k: float(np.mean([r[k] for r in runs])) for k in (*METRIC_NAMES, "completed")},
                               "success": float(np.mean([r["success"] for r in runs])), "episodes": episodes,
-                              "terminations": [r["termination"] for r in runs]}
+                              "terminations": [r["termination_cause"] for r in runs]}
+    bar.close()
     env.close()
     mean = {k: float(np.mean([c[k] for c in per_clip.values()])) for k in METRIC_NAMES}
     mean["success_rate"] = float(np.mean([c["success"] for c in per_clip.values()]))
     mean["completed"] = float(np.mean([c["completed"] for c in per_clip.values()]))
-    return {"policy": policy.name, "motions": motions, "seed": seed, "episodes": episodes,
-            "reset_noise_scale": reset_noise_scale, "per_clip": per_clip, "mean": mean}
+    return {"policy": policy.name, "training": training_settings(policy), "motions": motions, "seed": seed,
+            "episodes": episodes, "reset_noise_scale": reset_noise_scale, "per_clip": per_clip, "mean": mean}
 
 
 def write_video(path: Path, frames: list[np.ndarray], fps: int) -> None:

@@ -10,7 +10,7 @@ import torch
 
 from agents.torchrl.checkpoint_io import load_checkpoint
 from agents.torchrl.models import Actor, ActorLayout, DeterministicActor, ModelConfig
-from agents.torchrl.train import CHECKPOINT_FORMAT
+from agents.torchrl.train import CHECKPOINT_FORMAT, saved_setting
 
 
 class Policy(Protocol):
@@ -48,6 +48,7 @@ class CheckpointPolicy:
         actor.load_state_dict(state["actor"])
         self.module = DeterministicActor(actor).eval()
         self.variant = config["variant"]
+        self.clip_negative_rewards = bool(saved_setting(config, "clip_negative_rewards"))
         self.iteration = state["iteration"]
         self.name = f"{path.parent.name or path.stem}@{self.iteration}"
 

@@ -8,7 +8,10 @@ time completed. Without them a policy that falls sooner could look better.
 
     python benchmarks/tracking_table.py --motions builtin --motions runs/heldout_easy \\
         --policy ours=checkpoints/tracker_cpu/policy.pt [--policy wo_fc=runs/wo_fc/policy.pt] \\
-        [--out outputs/tracking_table]
+        [--out outputs/tracking_table] [--no-progress]
+
+Below the table, a settings line: the evaluation's episodes and reset noise, and for each policy its
+variant, iteration and whether it was trained with only-positive step rewards (the paper's were not).
 
 The paper's rows (GMT, SONIC, the ablations) come from trackers trained on two GPUs for 14 days;
 the ablation rows here need a checkpoint of each variant (``zerowbc train --variant wo_fc``, ...).
@@ -51,6 +54,21 @@ def table(results: dict[str, dict[str, dict]]) -> str:
     return "\n".join(lines) + "\n"
 
 
+def settings(results: dict[str, dict[str, dict]]) -> str:
+    """One line: how the policies were evaluated and what each was trained with."""
+    first = next(iter(next(iter(results.values())).values()))
+    episodes = first.get("episodes", 1)
+    parts = [f"Settings: {episodes} episode{'s' if episodes > 1 else ''} per clip, reset noise "
+             f"x{first.get('reset_noise_scale', 0.0):g}, seed {first['seed']}"]
+    for label, result in next(iter(results.values())).items():
+        trained = result.get("training")
+        if trained:
+            rewards = "only-positive" if trained["clip_negative_rewards"] else "unclipped"
+            parts.append(f"{label}: variant {trained['variant']}, iteration {trained['iteration']}, "
+                         f"{rewards} step rewards (clip_negative_rewards={trained['clip_negative_rewards']})")
+    return "; ".join(parts) + ".\n"
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--motions", action="append", help="'builtin' or a folder of clips (repeatable)")
@@ -59,13 +77,15 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--episodes", type=int, default=1, help="episodes per clip (needs --reset-noise-scale)")
     parser.add_argument("--reset-noise-scale", type=float, default=0.0)
     parser.add_argument("--out", type=Path, help="folder for tracking_table.md and tracking_table.json")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bars (on stderr)")
     args = parser.parse_args(argv)
     policies = {BASELINE: FeedforwardPolicy(), **{label: load_policy(path) for label, path in args.policy}}
     results = {data: {label: evaluate(policy, motions=data, clips=args.clip, episodes=args.episodes,
-                                      reset_noise_scale=args.reset_noise_scale)
+                                      reset_noise_scale=args.reset_noise_scale, progress=not args.no_progress,
+                                      desc=f"{data}: {label}")
                       for label, policy in policies.items()}
                for data in args.motions or ["builtin"]}
-    text = table(results)
+    text = table(results) + "\n" + settings(results)
     print(text)
     if args.out:
         atomic_write_text(args.out / "tracking_table.md", text)

@@ -48,6 +48,7 @@ from zerowbc_envs.motion.formats import CSV_QUAT_ORDERS, load_motion
 from zerowbc_envs.motion.joint_order import JOINT_ORDERS
 from zerowbc_envs.motion.library import MotionLibrary
 from zerowbc_envs.tasks.tracking.config import ResetNoiseConfig, TrackingEnvConfig, ablation
+from zerowbc_envs.tasks.tracking.terminations import episode_end
 from zerowbc_envs.utils.atomic import atomic_path
 
 logger = logging.getLogger(__name__)
@@ -224,10 +225,15 @@ def with_inset(frame: np.ndarray, inset_source: np.ndarray) -> np.ndarray:
     return out
 
 
-def rollout(env: gym.Env, policy: Policy, clip: str, seed: int, writer, inset: bool) -> Rollout:
-    """One episode from the clip's first frame, each frame appended to ``writer``."""
+def rollout(env: gym.Env, policy: Policy, clip: str, seed: int, writer, inset: bool,
+            progress: bool = False, desc: str | None = None) -> Rollout:
+    """One episode from the clip's first frame, each frame appended to ``writer``; with ``progress``,
+    a bar of its steps on stderr."""
+    from tqdm import tqdm
+
     base = env.unwrapped
     dt = base.config.control_dt
+    clip_index = base.clip_names.index(clip)
 
     def frame() -> np.ndarray:
         image = env.render()
@@ -236,19 +242,20 @@ def rollout(env: gym.Env, policy: Policy, clip: str, seed: int, writer, inset: b
     obs, _ = env.reset(seed=seed, options={"clip": clip, "start_frame": 0})
     writer.append_data(frame())
     frames, total, series = 1, 0.0, []
-    while True:
-        obs, reward, terminated, truncated, info = env.step(policy(env, obs))
-        writer.append_data(frame())
-        frames += 1
-        total += reward
-        series.append([info["metrics"][name] for name in METRIC_UNITS])
-        if terminated or truncated:
-            break
-    flags = info["termination"]
-    causes = [name for name, fired in flags.items() if fired and name not in ("clip_end", "time_limit")]
-    end_reason = "terminated" if terminated else ("clip_end" if flags.get("clip_end") else "time_limit")
+    # At most to the clip's end or the time limit; a fall ends the bar early.
+    steps = min(int(base.core.bank.lengths[clip_index]) - 1, base.core.max_episode_steps)
+    with tqdm(total=steps, desc=desc or clip, unit="step", disable=not progress, dynamic_ncols=True) as bar:
+        while True:
+            obs, reward, terminated, truncated, info = env.step(policy(env, obs))
+            writer.append_data(frame())
+            frames += 1
+            total += reward
+            series.append([info["metrics"][name] for name in METRIC_UNITS])
+            bar.update(1)
+            if terminated or truncated:
+                break
+    end_reason, cause = episode_end(terminated, info["termination"])
     values = np.asarray(series)
-    clip_index = base.clip_names.index(clip)
     return Rollout(
         clip=clip,
         times=dt * np.arange(1, len(values) + 1),
@@ -256,7 +263,7 @@ def rollout(env: gym.Env, policy: Policy, clip: str, seed: int, writer, inset: b
         episode_return=float(total),
         terminated=terminated,
         end_reason=end_reason,
-        termination_cause="+".join(causes) if terminated else None,
+        termination_cause=cause,
         video_frames=frames,
         reference_seconds=(int(base.core.bank.lengths[clip_index]) - 1) * dt,
     )
@@ -319,7 +326,7 @@ def config_summary(config: TrackingEnvConfig, motions: str, variant: str) -> dic
 
 
 def demo_clip(env: gym.Env, policy: Policy, args: argparse.Namespace, clip: str, out: Path,
-              motions: str) -> dict[str, Any]:
+              motions: str, desc: str | None = None) -> dict[str, Any]:
     import imageio.v2 as imageio
 
     base = env.unwrapped
@@ -331,7 +338,8 @@ def demo_clip(env: gym.Env, policy: Policy, args: argparse.Namespace, clip: str,
         writer = imageio.get_writer(tmp, format="FFMPEG", fps=fps, codec="libx264", quality=7,
                                     pixelformat="yuv420p", macro_block_size=2, ffmpeg_log_level="error")
         try:
-            result = rollout(env, policy, clip, args.seed, writer, inset=not args.no_inset)
+            result = rollout(env, policy, clip, args.seed, writer, inset=not args.no_inset,
+                             progress=not args.quiet, desc=desc)
         finally:
             writer.close()
     horizon = min(result.reference_seconds, args.seconds or math.inf)
@@ -386,7 +394,8 @@ def cmd_demo(args: argparse.Namespace) -> int:
     env = make_env(library, args.size, args.seconds or longest_s + 1.0, getattr(policy, "variant", "ours"))
     try:
         motions = str(args.motions) if args.motions else "builtin"
-        rows = [demo_clip(env, policy, args, clip, out, motions) for clip in clips]
+        rows = [demo_clip(env, policy, args, clip, out, motions, desc=f"{clip} ({k}/{len(clips)})")
+                for k, clip in enumerate(clips, 1)]
     finally:
         env.close()
     print(summary_table(rows))

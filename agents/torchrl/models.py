@@ -29,15 +29,35 @@ class ModelConfig:
     obs_clip: float = 5.0
 
 
-class RunningNorm(nn.Module):
-    """Running mean and variance (parallel Welford update), clipped normalization; state in buffers."""
+# Floor of the normalizer's standard deviation. Inputs that never varied in training (48 of the
+# shipped policy's 880) are divided by it on new motions: 1e-4 turned a 0.1 change into 1000 sigma,
+# clipped to +-obs_clip, while 1e-2 keeps small changes small. Stored in the state dict as ``std_floor``.
+STD_FLOOR = 1e-2
+# What checkpoints without ``std_floor`` were trained with: sqrt(var + 1e-8).
+LEGACY_STD_FLOOR = 1e-4
 
-    def __init__(self, size: int, clip: float = 5.0, eps: float = 1e-8) -> None:
+
+class RunningNorm(nn.Module):
+    """Running mean and variance (parallel Welford update), clipped normalization; state in buffers.
+
+    ``(x - mean) / sqrt(var + std_floor**2)``, clipped to +-``clip``; a constant input seen ``d`` away
+    from its mean maps to ``d / std_floor``.
+    """
+
+    def __init__(self, size: int, clip: float = 5.0, std_floor: float = STD_FLOOR) -> None:
         super().__init__()
-        self.clip, self.eps = clip, eps
+        if not std_floor > 0:
+            raise ValueError(f"std_floor must be > 0, got {std_floor}")
+        self.clip = clip
         self.register_buffer("mean", torch.zeros(size, dtype=torch.float64))
         self.register_buffer("var", torch.ones(size, dtype=torch.float64))
-        self.register_buffer("count", torch.tensor(eps, dtype=torch.float64))
+        self.register_buffer("count", torch.tensor(1e-8, dtype=torch.float64))
+        self.register_buffer("std_floor", torch.tensor(std_floor, dtype=torch.float64))
+
+    def _load_from_state_dict(self, state_dict, prefix, *args, **kwargs) -> None:
+        # A state dict from before the floor was stored: keep the floor it was trained with.
+        state_dict.setdefault(prefix + "std_floor", torch.tensor(LEGACY_STD_FLOOR, dtype=torch.float64))
+        super()._load_from_state_dict(state_dict, prefix, *args, **kwargs)
 
     @torch.no_grad()
     def update(self, x: torch.Tensor) -> None:
@@ -56,7 +76,7 @@ class RunningNorm(nn.Module):
         self.count.clamp_(max=samples)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        std = torch.sqrt(self.var + self.eps).to(x.dtype)
+        std = torch.sqrt(self.var + self.std_floor**2).to(x.dtype)
         return torch.clamp((x - self.mean.to(x.dtype)) / std, -self.clip, self.clip)
 
 

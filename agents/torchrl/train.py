@@ -60,6 +60,18 @@ class TrainingInterrupted(Exception):
         self.path = path
 
 
+# What a checkpoint saved before a field existed was trained with, where that differs from the field's
+# default: rewards were not clipped before ``clip_negative_rewards`` (commit 89622ef) was added.
+PRE_FIELD_VALUES: dict[str, object] = {"clip_negative_rewards": False}
+
+
+def saved_setting(saved: dict, name: str):
+    """Setting ``name`` of a checkpoint's recorded config, also for checkpoints older than the field."""
+    if name in saved:
+        return saved[name]
+    return PRE_FIELD_VALUES.get(name, getattr(TrainConfig(), name))
+
+
 @dataclass(frozen=True)
 class TrainConfig:
     """PPO and run settings (defaults: the field's G1 tracking values, REFERENCES.md)."""
@@ -81,7 +93,10 @@ class TrainConfig:
     entropy: float = 0.005
     value_coef: float = 1.0
     max_grad_norm: float = 1.0
-    clip_negative_rewards: bool = True  # see RewardConfig.clip_negative
+    # Only-positive step rewards (legged_gym's remedy for learning to fall early; RewardConfig.clip_negative).
+    # The paper does not clip; on here because the terminations make a negative return a reason to fall, and
+    # the shipped tracker was trained so. Runs saved before this field existed trained without it.
+    clip_negative_rewards: bool = True
     domain_randomization: bool = True
     observation_noise: bool = True
     reset_noise_scale: float = 1.0  # multiplies the reference-state-initialization noise (ResetNoiseConfig)
@@ -134,9 +149,11 @@ class TrainConfig:
     @classmethod
     def from_saved(cls, saved: dict) -> TrainConfig:
         """The config a checkpoint recorded (``dataclasses.asdict`` form); fields newer than the
-        checkpoint keep their defaults, fields this version no longer has are dropped."""
+        checkpoint take the value runs had before the field existed (:data:`PRE_FIELD_VALUES`) or
+        their defaults, fields this version no longer has are dropped."""
         names = {f.name for f in dataclasses.fields(cls)}
-        values = {k: tuple(v) if isinstance(v, list) else v for k, v in saved.items() if k in names}
+        values = {k: tuple(v) if isinstance(v, list) else v for k, v in {**PRE_FIELD_VALUES, **saved}.items()
+                  if k in names}
         if isinstance(values.get("model"), dict):
             model_names = {f.name for f in dataclasses.fields(ModelConfig)}
             values["model"] = ModelConfig(**{k: tuple(v) if isinstance(v, list) else v
@@ -179,7 +196,8 @@ SITTING_FIELDS = ("iterations", "out_dir", "checkpoint_every", "torch_threads", 
 
 def config_changes(saved: dict, config: TrainConfig) -> dict[str, list]:
     """Training settings that a resumed run changes: ``{field: [saved, new]}``."""
-    defaults = dataclasses.asdict(TrainConfig())  # fields newer than the checkpoint had their defaults
+    # Fields newer than the checkpoint had their defaults, or what runs did before the field existed.
+    defaults = {**dataclasses.asdict(TrainConfig()), **PRE_FIELD_VALUES}
     new = dataclasses.asdict(config)
     return {k: [saved.get(k, defaults[k]), v] for k, v in new.items()
             if k not in SITTING_FIELDS and saved.get(k, defaults[k]) != v}

@@ -22,7 +22,7 @@ def load_script():
     return module
 
 
-def test_table_rows_for_baseline_and_policy(tmp_path):
+def test_table_rows_for_baseline_and_policy(tmp_path, capsys):
     script = load_script()
     motions = tmp_path / "motions"
     stand = next(c for c in builtin_clips() if c.name == "stand")
@@ -42,6 +42,12 @@ def test_table_rows_for_baseline_and_policy(tmp_path):
     assert list(rows["tiny"]["per_clip"]) == ["stand"]
     lines = (tmp_path / "out" / "tracking_table.md").read_text().splitlines()
     assert lines[0].startswith("| Data | Method | MPJPE | MPJAE | MPJVE | MPIPE | MPIVE | stays up (episodes) |")
-    assert len(lines) == 4 and "| tiny |" in lines[3]
+    assert len(lines) == 6 and "| tiny |" in lines[3] and lines[4] == ""
+    # The settings line says what each policy was trained with, the reward clipping included.
+    assert lines[5].startswith("Settings: 1 episode per clip, reset noise x0, seed 0;")
+    assert "tiny: variant ours, iteration 1, only-positive step rewards (clip_negative_rewards=True)" in lines[5]
+    # A progress bar per motion set and policy, on stderr.
+    err = capsys.readouterr().err
+    assert f"{motions}: {script.BASELINE}" in err and f"{motions}: tiny" in err and "1/1" in err
     with pytest.raises(SystemExit):
         script.main(["--policy", "no-equals-sign"])

@@ -159,6 +159,23 @@ def test_ingest_info_single_vector_and_list():
         s.ingest_info({"motion_episode": {"clip": 1, "success": True, "mpjpe": 0.2}})
 
 
+def test_ingest_info_reads_only_the_episodes_flagged_done():
+    # The env reports the running episode in every info; only those with done=True have ended.
+    running = {"clip": 2, "start_bin": 0, "start_frame": 5, "length": 40, "success": True, "mpjpe": 0.3,
+               "mpjae": 0.1, "termination": ""}
+    assert len(EpisodeResults.from_info({"motion_episode": {**running, "done": False}})) == 0
+    ended = EpisodeResults.from_info({"motion_episode": {**running, "done": True, "termination": "clip_end"}})
+    assert ended.clip.tolist() == [2] and set(ended.metrics) == {"mpjpe", "mpjae"}  # no "done" metric
+    # Sync/async vector infos of such envs: every sub-env has the key (mask all True), the flag tells.
+    vector = {"motion_episode": {"clip": np.array([0, 3, 1]), "success": np.array([True, True, False]),
+                                 "done": np.array([False, True, True]), "mpjpe": np.array([0.1, 0.2, 0.4])},
+              "_motion_episode": np.ones(3, dtype=bool)}
+    r = EpisodeResults.from_info(vector)
+    assert r.clip.tolist() == [3, 1] and r.success.tolist() == [True, False]
+    compact = {"motion_episode": dict(vector["motion_episode"])}  # no mask
+    assert EpisodeResults.from_info(compact).clip.tolist() == [3, 1]
+
+
 def test_push_to_single_native_and_gymnasium_vector_envs():
     s = CurriculumSampler(4, [1, 1, 2, 2])
     wrapped = gym.wrappers.TimeLimit(FakeTrackingEnv(), 100)

@@ -35,6 +35,36 @@ def test_gymnasium_check_env(env):
     assert frame.dtype == np.uint8 and frame.shape == (*TrackingEnvConfig().render_size, 3)
 
 
+def test_gymnasium_check_env_with_its_render_check_on_a_headless_machine(monkeypatch):
+    # The full check, every declared render mode included: 'human' has no display to open here and
+    # falls back to showing nothing, with one warning per env, instead of failing the checker.
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    env = gym.make(TRACKING_ENV_ID, config=SMALL_RENDER, render_mode="rgb_array")
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        check_env(env.unwrapped)
+    assert len([w for w in caught if "needs a display" in str(w.message)]) == 1  # the one 'human' env it built
+    env.close()
+
+
+def test_model_and_data_are_the_simulated_worlds():
+    import mujoco
+
+    env = gym.make(TRACKING_ENV_ID)
+    base = env.unwrapped
+    assert isinstance(base.model, mujoco.MjModel) and isinstance(base.data, mujoco.MjData)
+    assert base.model.opt.timestep == pytest.approx(base.config.physics_dt)
+    assert base.data.qpos.shape == (base.model.nq,)
+    env.reset(seed=0)
+    assert base.data.time == 0.0
+    qpos = base.data.qpos.copy()
+    env.step(base.reference_action())
+    assert base.data.time == pytest.approx(base.config.control_dt)  # the data the env steps, one control step on
+    assert not np.array_equal(base.data.qpos, qpos)
+    env.close()
+
+
 def test_gymnasium_check_env_actor_observation(env):
     with warnings.catch_warnings():
         warnings.filterwarnings("ignore", message=".*different from the unwrapped version.*")

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import warnings
 
 import gymnasium as gym
 import mujoco
@@ -249,13 +250,21 @@ def test_rgb_and_chest_camera_rendering(clips):
     env.close()
 
 
-def test_human_render_without_display_is_a_clear_error(clips, monkeypatch):
+def test_human_render_without_display_warns_once_and_shows_nothing(clips, monkeypatch):
+    # Without a display, 'human' falls back to showing nothing (GLFW would abort the process); one warning
+    # says so, however many steps render.
     monkeypatch.delenv("DISPLAY", raising=False)
     monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
     env = G1InteractiveTrackingEnv(QUIET, motions=clips, render_mode="human")
     env.reset(seed=0)
-    with pytest.raises(RuntimeError, match="needs a display"):
-        env.render()
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        assert env.render() is None
+        for _ in range(3):
+            env.step(env.reference_action())  # human mode renders each step
+    assert len([w for w in caught if "needs a display" in str(w.message)]) == 1
+    assert env._viewer is None
+    env.close()
 
 
 def test_clip_negative_rewards_floors_the_step_reward_at_zero(clips):

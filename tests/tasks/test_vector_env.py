@@ -132,3 +132,54 @@ def test_partial_reset_recomputes_only_the_reset_rows(clips):
     full = env.core._run_kernel(np.zeros(8, dtype=bool))[0]  # everything recomputed from the state
     np.testing.assert_allclose(obs["policy"], full[:, env.core.output_layout["policy"]], atol=1e-6)
     np.testing.assert_allclose(obs["critic"], full[:, env.core.output_layout["critic"]], atol=1e-6)
+
+
+def _layout(info: dict) -> dict:
+    """Every key of a vector info (nested) with its array kind: what must not change from step to step."""
+    return {key: _layout(value) if isinstance(value, dict) else np.asarray(value).dtype.kind
+            for key, value in info.items()}
+
+
+def test_single_env_infos_stack_across_episode_ends():
+    # Issue 6: Gymnasium's vector envs merge the single envs' infos; TorchRL stacks those of successive steps
+    # into one TensorDict. Reset infos (also returned on next-step autoreset) and episode ends used to add
+    # or drop keys (reward_terms, motion_episode), and the stack failed.
+    tensordict = pytest.importorskip("tensordict")
+    torch = pytest.importorskip("torch")
+    from zerowbc_envs.curriculum.sampler import EpisodeResults
+
+    env = gym.make_vec(zerowbc_envs.TRACKING_ENV_ID, num_envs=4, vectorization_mode="async",
+                       config=TrackingEnvConfig(episode_length_s=0.2))  # 10 steps: several ends in 30
+    _, info = env.reset(seed=0)
+    layout = _layout(info)
+    assert info["motion_episode"]["done"].tolist() == [False] * 4
+    infos, ended = [info], 0
+    for _ in range(30):
+        _, _, terminated, truncated, info = env.step(np.zeros((4, 29), dtype=np.float32))
+        assert _layout(info) == layout
+        done = terminated | truncated
+        np.testing.assert_array_equal(info["motion_episode"]["done"], done)  # the flag marks the ends
+        assert len(EpisodeResults.from_info(info)) == done.sum()  # and the curriculum reads only those
+        ended += int(done.sum())
+        infos.append(info)
+    env.close()
+    assert ended >= 8
+    stacked = torch.stack([tensordict.TensorDict(i, batch_size=[4]) for i in infos])
+    assert stacked.batch_size == (31, 4)
+    assert int(stacked["motion_episode", "done"].sum()) == ended
+
+
+def test_native_vector_infos_keep_their_keys(clips):
+    env = G1InteractiveTrackingVectorEnv(3, TrackingEnvConfig(episode_length_s=0.1), motions=clips)
+    _, info = env.reset(seed=0)
+    layout = _layout(info)
+    assert not info["_motion_episode"].any() and not info["motion_episode"]["done"].any()
+    ends = 0
+    for _ in range(12):  # 5-step episodes, then next-step autoreset
+        _, _, terminated, truncated, info = env.step(env.reference_action())
+        assert _layout(info) == layout
+        done = terminated | truncated
+        np.testing.assert_array_equal(info["_motion_episode"], done)  # the mask still marks finished episodes
+        np.testing.assert_array_equal(info["motion_episode"]["done"], done)
+        ends += int(done.sum())
+    assert ends >= 3 and len(env.drain_episodes()["clip"]) == ends

@@ -53,6 +53,7 @@ STATE_FORMAT = "zerowbc.curriculum"
 STATE_VERSION = 1
 INFO_KEY = "motion_episode"
 INFO_MASK_KEY = "_motion_episode"
+INFO_DONE_KEY = "done"
 FINAL_INFO_KEY = "final_info"
 SET_WEIGHTS = "set_sampling_weights"
 LOG_PREFIX = "curriculum/"
@@ -144,7 +145,9 @@ class EpisodeResults:
         scalars), a Gymnasium vector env's info (arrays with the boolean mask
         ``info["_motion_episode"]`` per sub-env; inner ``_key`` masks are
         ignored), a dict of arrays without a mask (read as a compact batch), or
-        a list of per-env info dicts (Stable-Baselines3 VecEnv). Episodes under
+        a list of per-env info dicts (Stable-Baselines3 VecEnv). Where the
+        episode has a ``done`` flag (the env reports the running episode in
+        every info), only the episodes it marks are read. Episodes under
         ``info["final_info"]`` (Gymnasium's same-step autoreset) are read too.
         """
         if isinstance(info, (Sequence, np.ndarray)) and not isinstance(info, (str, bytes)):
@@ -161,13 +164,24 @@ class EpisodeResults:
         if episode is None:
             return cls.empty()
         mask = info.get(INFO_MASK_KEY)
+        # The env reports the running episode in every info; its "done" flag marks the ended ones
+        # (infos without the flag hold ended episodes only).
+        done = episode.get(INFO_DONE_KEY)
         if mask is not None:
             mask = np.asarray(mask, dtype=bool)
+            if done is not None:
+                mask = mask & np.asarray(done, dtype=bool)
             if not mask.any():
                 return cls.empty()
             values = {k: np.asarray(v)[mask] for k, v in episode.items() if not k.startswith("_")}
         else:
             values = {k: np.atleast_1d(np.asarray(v)) for k, v in episode.items() if not k.startswith("_")}
+            if done is not None:
+                ended = np.atleast_1d(np.asarray(done, dtype=bool))
+                if not ended.any():
+                    return cls.empty()
+                values = {k: v[ended] for k, v in values.items()}
+        values.pop(INFO_DONE_KEY, None)
         if "clip" not in values or "success" not in values:
             raise KeyError(f"info[{INFO_KEY!r}] needs 'clip' and 'success', it has {sorted(values)}")
         clip, success, start_bin = values.pop("clip"), values.pop("success"), values.pop("start_bin", None)

@@ -5,13 +5,14 @@ from __future__ import annotations
 from typing import Any
 
 import gymnasium as gym
+import mujoco
 import numpy as np
 
 from zerowbc_envs.tasks.tracking.config import TrackingEnvConfig
 from zerowbc_envs.tasks.tracking.core import StepResult, TrackingCore, termination_names
 from zerowbc_envs.tasks.tracking.kernel import FLAG_NAMES, METRIC_COLUMNS
 from zerowbc_envs.tasks.tracking.observations import TARGET_LAYOUT
-from zerowbc_envs.tasks.tracking.rendering import HumanViewer, OffscreenRenderer
+from zerowbc_envs.tasks.tracking.rendering import HumanViewer, OffscreenRenderer, has_display
 from zerowbc_envs.tasks.tracking.rewards import INTER_IN_TRACKED
 
 RESET_OPTIONS: tuple[str, ...] = ("clip", "start_frame")
@@ -34,11 +35,18 @@ def observation_structure(core: TrackingCore) -> dict[str, dict[str, slice]]:
     return {"policy": dict(core.policy_layout), "critic": dict(core.critic_layout), "target": dict(TARGET_LAYOUT)}
 
 
+def episode_info(core: TrackingCore, env: int, done: bool, success: bool, termination: str) -> dict[str, Any]:
+    """``info["motion_episode"]``: the episode so far (clip, start, length, success, mean metrics); ``done``
+    marks the step that ended it, and ``termination`` then names why ("" before)."""
+    return {"done": done, **core.episode_summary(env, success=success), "termination": termination}
+
+
 def step_info(core: TrackingCore, result: StepResult, env: int) -> dict[str, Any]:
     """The per-step info of one environment (plain Python numbers)."""
     terms = result.terms[env].tolist()
     metrics = result.metric_values[env].tolist()
     flags = (result.flags[env] > 0).tolist()
+    terminated = bool(result.terminated[env])
     return {
         "clip": int(core.clip[env]),
         "clip_name": core.bank.names[core.clip[env]],
@@ -46,6 +54,23 @@ def step_info(core: TrackingCore, result: StepResult, env: int) -> dict[str, Any
         "reward_terms": {name: terms[i] for name, i in result.term_columns.items()},
         "metrics": dict(zip(METRIC_COLUMNS, metrics)),
         "termination": dict(zip(FLAG_NAMES[2:], flags[2:])),
+        "motion_episode": episode_info(core, env, terminated or bool(result.truncated[env]), not terminated,
+                                       str(termination_names(result)[env])),
+    }
+
+
+def reset_info(core: TrackingCore, env: int) -> dict[str, Any]:
+    """The info of a reset: the keys and types of a step's info, so that vectorized infos stack from step
+    to step (TorchRL, and next-step autoreset, which returns this on the reset step), with no step's values:
+    zero reward terms and metrics, no termination flag, and the new episode (length 0, not done)."""
+    return {
+        "clip": int(core.clip[env]),
+        "clip_name": core.bank.names[core.clip[env]],
+        "frame": int(core.frame[env]),
+        "reward_terms": dict.fromkeys(core.active_term_columns, 0.0),
+        "metrics": dict.fromkeys(METRIC_COLUMNS, 0.0),
+        "termination": dict.fromkeys(FLAG_NAMES[2:], False),
+        "motion_episode": episode_info(core, env, False, True, ""),
     }
 
 
@@ -81,17 +106,21 @@ class G1InteractiveTrackingEnv(gym.Env):
     ## Episode End
     Terminated when the pelvis height error exceeds 0.25 m, the pelvis tilt differs by more than
     0.8 in projected gravity, or a wrist/ankle height error exceeds 0.25 m. Truncated at the clip's
-    last frame or after ``episode_length_s``. ``info["motion_episode"]`` then holds the episode's
-    clip, success flag and mean MPJPE, MPJAE, MPJVE, MPIPE and MPIVE.
+    last frame or after ``episode_length_s``. ``info["motion_episode"]`` holds the episode's clip,
+    start, length, success flag and mean MPJPE, MPJAE, MPJVE, MPIPE and MPIVE; it is in every info
+    (reset included, so that vectorized infos stack) and ``info["motion_episode"]["done"]`` marks the
+    step that ended the episode, whose ``termination`` names why.
 
     ## Arguments
     ``config``: :class:`~zerowbc_envs.tasks.tracking.config.TrackingEnvConfig`; ``motions``: a
     MotionLibrary or list of MotionClip overriding ``config.motions``; ``render_mode``:
-    ``"rgb_array"`` or ``"human"``. ``reset(options={"clip": name_or_index, "start_frame": f})``
-    starts a chosen clip.
+    ``"rgb_array"`` or ``"human"`` (a MuJoCo viewer window; on a machine without a display it warns once
+    and shows nothing). ``reset(options={"clip": name_or_index, "start_frame": f})`` starts a chosen
+    clip. :attr:`model` and :attr:`data` are the ``MjModel`` and ``MjData`` of the simulated world.
 
     ## Version History
-    v0: initial release; clips' scenes put props into the physics (the empty-floor task is unchanged).
+    v0: initial release; clips' scenes put props into the physics (the empty-floor task is unchanged);
+    every info (reset included) has the same keys, ``motion_episode`` with its ``done`` flag.
     """
 
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 50}
@@ -107,6 +136,7 @@ class G1InteractiveTrackingEnv(gym.Env):
         self.observation_structure = observation_structure(self.core)
         self._offscreen: OffscreenRenderer | None = None
         self._viewer: HumanViewer | None = None
+        self._headless_warned = False
         self._needs_reset = True
 
     # ------------------------------------------------------------------ gymnasium API
@@ -117,8 +147,7 @@ class G1InteractiveTrackingEnv(gym.Env):
         core.reset_envs(np.array([0]), [self.np_random], start)
         self._needs_reset = False
         obs = core.observe(rngs=[self.np_random])
-        return self._single(obs), {"clip": int(core.clip[0]), "clip_name": core.bank.names[core.clip[0]],
-                                   "frame": int(core.frame[0])}
+        return self._single(obs), reset_info(core, 0)
 
     def step(self, action):
         if self._needs_reset:
@@ -129,8 +158,6 @@ class G1InteractiveTrackingEnv(gym.Env):
         info = step_info(core, result, 0)
         if terminated or truncated:
             self._needs_reset = True
-            info["motion_episode"] = core.episode_summary(0, success=not terminated)
-            info["motion_episode"]["termination"] = str(termination_names(result)[0])
         if self.render_mode == "human":
             self.render()
         return self._single(result.observation), float(result.reward[0]), terminated, truncated, info
@@ -141,7 +168,15 @@ class G1InteractiveTrackingEnv(gym.Env):
             return None
         if self.render_mode == "human":
             if self._viewer is None:
-                self._viewer = HumanViewer(self.core.physics.models[0], self.core.physics.datas[0])
+                if not has_display():
+                    # GLFW would abort the process; warn once and show nothing, so that headless checks
+                    # (gymnasium's check_env builds every declared render mode) and scripts still run.
+                    if not self._headless_warned:
+                        gym.logger.warn("render_mode='human' needs a display (DISPLAY or WAYLAND_DISPLAY is "
+                                        "unset): nothing is shown; use render_mode='rgb_array' on headless machines")
+                        self._headless_warned = True
+                    return None
+                self._viewer = HumanViewer(self.model, self.data)
             self._viewer.render(self._target_markers())
             return None
         return self.render_camera(self.config.render_camera, markers=True)
@@ -167,6 +202,17 @@ class G1InteractiveTrackingEnv(gym.Env):
                 renderer.close()
         self._offscreen = self._viewer = None
         self.core.close()
+
+    @property
+    def model(self) -> mujoco.MjModel:
+        """The ``MjModel`` of the simulated world (as Gymnasium's MuJoCo envs expose it); with a scene, this
+        environment's own copy, whose props are resized at reset."""
+        return self.core.physics.models[0]
+
+    @property
+    def data(self) -> mujoco.MjData:
+        """The ``MjData`` of the simulated world: the state after the last reset or step."""
+        return self.core.physics.datas[0]
 
     # ------------------------------------------------------------------ task API
     def set_sampling_weights(self, weights: np.ndarray) -> None:

@@ -90,6 +90,11 @@ class OffscreenRenderer:
         self._renderer.close()
 
 
+def has_display() -> bool:
+    """Whether an on-screen window can be opened (an X11 or Wayland display is set)."""
+    return bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
+
+
 class HumanViewer:
     """MuJoCo's passive viewer window, synchronised on each render call."""
 
@@ -97,7 +102,7 @@ class HumanViewer:
         import mujoco.viewer
 
         # GLFW aborts the process (not an exception) when there is no display, so check first.
-        if not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+        if not has_display():
             raise RuntimeError("render_mode='human' needs a display (DISPLAY or WAYLAND_DISPLAY is unset); "
                                "use render_mode='rgb_array' on headless machines")
         try:

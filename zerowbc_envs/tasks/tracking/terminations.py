@@ -6,6 +6,8 @@ are time-outs, and the agent bootstraps from the last observation.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
+
 import numpy as np
 
 from zerowbc_envs.robots.g1 import TRACKED_BODIES
@@ -17,6 +19,16 @@ from zerowbc_envs.utils import jit_rotations as jr
 FAILURE_NAMES: tuple[str, ...] = ("anchor_height", "anchor_orientation", "end_effector_height", "physics_unstable")
 KERNEL_FAILURES = 3
 TIME_OUT_NAMES: tuple[str, ...] = ("clip_end", "time_limit")
+
+
+def episode_end(terminated: bool, flags: Mapping[str, bool]) -> tuple[str, str | None]:
+    """How an episode ended, from its last step's ``terminated`` and ``info["termination"]`` flags:
+    ``(end_reason, termination_cause)``, the reason ``"terminated"``, ``"clip_end"`` or ``"time_limit"``,
+    the cause the failures that fired joined by ``"+"`` (None for a time-out, which is a success)."""
+    if terminated:
+        return "terminated", "+".join(name for name in FAILURE_NAMES if flags.get(name))
+    return ("clip_end" if flags.get("clip_end") else "time_limit"), None
+
 
 ANCHOR = TRACKED_BODIES.index("pelvis")
 END_EFFECTORS = np.array([TRACKED_BODIES.index(name) for name in (

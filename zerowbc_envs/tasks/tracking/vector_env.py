@@ -7,6 +7,8 @@ ignores its action and returns its first observation with zero reward. With
 ``autoreset_mode=AutoresetMode.DISABLED`` (what TorchRL asks for) the caller resets finished
 sub-environments itself with ``reset(options={"reset_mask": mask})``. Sub-environment ``i``
 seeded with ``seed + i`` produces the same transitions as a single environment seeded so.
+Every info, the reset's included, has the same keys (so that infos stack from step to step);
+``info["_motion_episode"]`` and ``info["motion_episode"]["done"]`` mark the episodes that ended.
 """
 
 from __future__ import annotations
@@ -23,8 +25,10 @@ from gymnasium.vector.utils import batch_space
 from zerowbc_envs.tasks.tracking.config import TrackingEnvConfig
 from zerowbc_envs.tasks.tracking.core import StepResult, TrackingCore, termination_names
 from zerowbc_envs.tasks.tracking.env import action_space, observation_space, observation_structure
+from zerowbc_envs.tasks.tracking.kernel import METRIC_COLUMNS
 from zerowbc_envs.tasks.tracking.rendering import OffscreenRenderer
 from zerowbc_envs.tasks.tracking.rewards import KERNEL_TERMS
+from zerowbc_envs.tasks.tracking.terminations import FAILURE_NAMES, TIME_OUT_NAMES
 
 
 def _masked(values: dict[str, np.ndarray], mask: np.ndarray) -> dict[str, np.ndarray]:
@@ -101,31 +105,49 @@ class G1InteractiveTrackingVectorEnv(VectorEnv):
         self._term_sums += result.terms[active].sum(axis=0)
         self._term_steps += int(active.sum())
         if resetting.any():
-            info.update(self._reset_info(resetting))
+            info.update(self._position_info(resetting))
         if self.autoreset_mode == AutoresetMode.NEXT_STEP:
             self._autoreset = terminated | truncated
         return result.observation, reward, terminated, truncated, info
 
-    def _reset_info(self, mask: np.ndarray) -> dict[str, Any]:
+    def _position_info(self, mask: np.ndarray) -> dict[str, Any]:
         return _masked({"clip": self.core.clip.copy(), "frame": self.core.frame.copy()}, mask)
 
-    def _step_info(self, result: StepResult, active, terminated, truncated) -> dict[str, Any]:
+    def _reset_info(self, mask: np.ndarray) -> dict[str, Any]:
+        """The keys and types of a step's info, so that infos stack from step to step (TorchRL), with no
+        step's values: zero reward terms and metrics, no termination flag, no finished episode."""
+        core, n = self.core, self.num_envs
+        info = self._position_info(mask)
+        zeros, none = np.zeros(n), np.zeros(n, dtype=bool)
+        info["reward_terms"] = _masked({name: zeros.copy() for name in core.active_term_columns}, mask)
+        info["metrics"] = _masked({name: zeros.copy() for name in METRIC_COLUMNS}, mask)
+        info["termination"] = _masked({name: none.copy() for name in (*FAILURE_NAMES, *TIME_OUT_NAMES)}, mask)
+        info["_reward_terms"] = info["_metrics"] = info["_termination"] = mask
+        episodes = self._episodes(none, none, np.full(n, ""))
+        info["motion_episode"], info["_motion_episode"] = _masked(episodes, none), none
+        return info
+
+    def _episodes(self, done: np.ndarray, terminated: np.ndarray, termination: np.ndarray) -> dict[str, np.ndarray]:
+        """The episodes so far, as the single env's ``motion_episode``, batched; ``done`` marks those that ended."""
         core = self.core
-        info: dict[str, Any] = _masked({"clip": core.clip.copy(), "frame": core.frame.copy()}, active)
+        return {
+            "done": done.copy(), "clip": core.clip.copy(), "start_bin": core.start_bin.copy(),
+            "start_frame": core.start_frame.copy(), "length": core.step_count.copy(), "success": ~terminated,
+            **{k: v.copy() for k, v in core.episode_metrics.means().items()}, "termination": termination,
+        }
+
+    def _step_info(self, result: StepResult, active, terminated, truncated) -> dict[str, Any]:
+        info: dict[str, Any] = self._position_info(active)
         info["reward_terms"], info["_reward_terms"] = _masked(result.reward_terms, active), active
         info["metrics"], info["_metrics"] = _masked(result.metrics, active), active
         info["termination"] = _masked({**result.failures, **result.time_outs}, active)
         info["_termination"] = active
+        # In every step's info (the keys stay the same); the mask marks the sub-environments that ended.
         done = terminated | truncated
+        episode = self._episodes(done, terminated, termination_names(result))
+        info["motion_episode"], info["_motion_episode"] = _masked(episode, done), done
         if done.any():
-            means = core.episode_metrics.means()
-            episode = {
-                "clip": core.clip.copy(), "start_bin": core.start_bin.copy(), "start_frame": core.start_frame.copy(),
-                "length": core.step_count.copy(), "success": ~terminated, **{k: v.copy() for k, v in means.items()},
-                "termination": termination_names(result),
-            }
-            info["motion_episode"], info["_motion_episode"] = _masked(episode, done), done
-            self._episode_log.append({key: value[done] for key, value in episode.items()})
+            self._episode_log.append({key: value[done] for key, value in episode.items() if key != "done"})
         return info
 
     def drain_episodes(self) -> dict[str, np.ndarray]:
