@@ -28,6 +28,7 @@ from zerowbc_envs.utils.atomic import atomic_write_text
 
 SOURCES = ("ego_interaction", "ego_general", "text_only")
 COLUMNS = ("r1", "r2", "r3", "mm_dist", "diversity", "fid_halves")
+MIN_MOTIONS = 64  # score_real's two halves of 32
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -43,6 +44,9 @@ def main(argv: list[str] | None = None) -> int:
     rows = []
     for source in (*SOURCES, "all"):
         motions = read_motions(args.dataset, args.split, sources=None if source == "all" else [source])
+        if len(motions) < MIN_MOTIONS:  # a small dataset: the row stays, its scores do not exist
+            rows.append({"pairs": f"real, {source} (under {MIN_MOTIONS} motions: not scored)", "motions": len(motions)})
+            continue
         report = score_real(evaluator, motions, repetitions=args.repetitions)
         rows.append({"pairs": f"real, {source}", "motions": len(motions), **report})
         if source == "all":

@@ -1,0 +1,188 @@
+"""Every benchmark table in one run, with one markdown report: tracking, tokenizer, evaluator, generation,
+tasks, the server and speed.
+
+    python benchmarks/run_all.py --quick                 # small inputs, every code path (minutes; CI)
+    python benchmarks/run_all.py [--dataset outputs/egosynth_v1] [--out outputs/benchmarks/all]
+
+Each benchmark runs as its own process (``python benchmarks/<name>.py ...``), so one failure does
+not hide the others. Its standard output (the markdown tables it prints) goes into
+``report.md`` under ``--out``, with its command, wall time and exit status, and links to the
+plots and CSV files it wrote, the machine and the commit. ``--quick`` first builds a tiny
+egocentric dataset under ``--out`` for the generation benchmarks; the full mode reads
+``--dataset`` (built with ``python -m generation.data.dataset outputs/egosynth_v1 --ego-interaction
+2000 --ego-general 3000 --text-only 3000 --zero-shot 200``, about 8 minutes). The exit status is 1
+when any benchmark failed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime
+import os
+import platform
+import subprocess
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+BENCH = ROOT / "benchmarks"
+TRACKER = "ours=checkpoints/tracker_cpu/policy.pt"
+# The evaluator's scores need 64 real test motions per set (two halves of 32): 340 -> 68 at 8:2.
+QUICK_DATASET = ["--ego-interaction", "340", "--ego-general", "340", "--text-only", "20", "--zero-shot", "8"]
+
+
+@dataclass(frozen=True)
+class Step:
+    """One benchmark: its script, its arguments in full and quick mode (``{out}``, ``{dataset}`` filled in)."""
+
+    name: str
+    script: str
+    full: tuple[str, ...]
+    quick: tuple[str, ...]
+    timeout_s: float = 3600.0
+
+
+STEPS: tuple[Step, ...] = (
+    Step("tracking", "tracking_table.py",
+         ("--motions", "builtin", "--policy", TRACKER, "--out", "{out}/tracking", "--no-progress"),
+         ("--motions", "builtin", "--clip", "stand", "--clip", "wave_right", "--policy", TRACKER,
+          "--out", "{out}/tracking", "--no-progress")),
+    Step("tokenizer", "tokenizer_table.py",
+         ("--dataset", "{dataset}", "--tokenizer", "cpu=checkpoints/tokenizer_cpu", "--out", "{out}/tokenizer"),
+         ("--dataset", "{dataset}", "--tokenizer", "cpu=checkpoints/tokenizer_cpu", "--max-clips", "4",
+          "--out", "{out}/tokenizer")),
+    Step("evaluator", "evaluator_table.py", ("--dataset", "{dataset}", "--out", "{out}/evaluator"),
+         ("--dataset", "{dataset}", "--repetitions", "2", "--out", "{out}/evaluator")),
+    Step("generation", "generation_table.py",
+         ("--dataset", "{dataset}", "--generator", "tiny=checkpoints/generator_tiny_cpu",
+          "--generator", "tiny, text only=checkpoints/generator_tiny_cpu@text",
+          "--generator", "tiny, image only=checkpoints/generator_tiny_cpu@image", "--per-set", "64",
+          "--out", "{out}/generation"),
+         ("--dataset", "{dataset}", "--generator", "tiny=checkpoints/generator_tiny_cpu", "--per-set", "64",
+          "--repetitions", "2", "--out", "{out}/generation")),
+    Step("generation_latency", "generation_latency.py", ("--dataset", "{dataset}"),
+         ("--dataset", "{dataset}", "--repeats", "2")),
+    Step("moved_object", "generation_moved_object.py", ("--dataset", "{dataset}"),
+         ("--dataset", "{dataset}", "--samples", "2")),
+    Step("tasks", "tasks.py", ("--trials", "50", "--workers", "2", "--out", "{out}/tasks"),
+         ("--quick", "--trials", "1", "--out", "{out}/tasks")),
+    Step("server", "server_latency.py", ("--csv", "{out}/server_latency.csv"),
+         ("--quick", "--csv", "{out}/server_latency.csv")),
+    Step("throughput", "throughput.py", ("--csv", "{out}/throughput.csv"),
+         ("--steps", "200", "--vector-steps", "10", "--batch-sizes", "8", "--scene-batch", "8",
+          "--csv", "{out}/throughput.csv")),
+    Step("training_throughput", "training_throughput.py", (), ("--iterations", "2", "--num-envs", "8")),
+    Step("curriculum_sampling", "curriculum_sampling.py", (), ("--clips", "1000", "--batch", "256")),
+    Step("retarget_speed", "retarget_speed.py", ("--json", "{out}/retarget_speed.json"),
+         ("--motions", "1", "--json", "{out}/retarget_speed.json")),
+    Step("dataset_speed", "dataset_speed.py", (), ("--scale", "0.1")),
+)
+
+
+def machine() -> str:
+    model = platform.processor() or platform.machine()
+    cpuinfo = Path("/proc/cpuinfo")
+    if cpuinfo.is_file():
+        model = next((line.split(":", 1)[1].strip() for line in cpuinfo.read_text().splitlines()
+                      if line.startswith("model name")), model)
+    return f"{model}, {os.cpu_count()} cores, Python {platform.python_version()}, {platform.system()}"
+
+
+def commit() -> str:
+    try:
+        out = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True, text=True,
+                             timeout=10)
+        dirty = subprocess.run(["git", "status", "--porcelain"], cwd=ROOT, capture_output=True, text=True, timeout=10)
+        return out.stdout.strip() + (" (with uncommitted changes)" if dirty.stdout.strip() else "")
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
+
+
+def build_quick_dataset(out: Path) -> Path:
+    folder = out / "dataset"
+    if not (folder / "README.md").is_file():  # the card is written last: a finished build
+        subprocess.run([sys.executable, "-m", "generation.data.dataset", str(folder), *QUICK_DATASET, "--workers", "2"],
+                       cwd=ROOT, check=True, timeout=1800)
+    return folder
+
+
+def run_step(step: Step, quick: bool, out: Path, dataset: Path) -> dict:
+    args = [a.format(out=out, dataset=dataset) for a in (step.quick if quick else step.full)]
+    command = [sys.executable, str(BENCH / step.script), *args]
+    start = time.perf_counter()
+    try:
+        done = subprocess.run(command, cwd=ROOT, capture_output=True, text=True, timeout=step.timeout_s,
+                              env={**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")})
+        status, stdout, stderr = done.returncode, done.stdout, done.stderr
+    except subprocess.TimeoutExpired as error:
+        status, stdout, stderr = "timeout", error.stdout or "", f"timed out after {step.timeout_s:.0f} s"
+    seconds = time.perf_counter() - start
+    shown = " ".join(["python", f"benchmarks/{step.script}", *args]).replace(str(out), "OUT")
+    return {"step": step, "command": shown, "status": status, "seconds": seconds,
+            "stdout": stdout if isinstance(stdout, str) else stdout.decode(errors="replace"),
+            "stderr": stderr if isinstance(stderr, str) else stderr.decode(errors="replace")}
+
+
+def files_of(out: Path, step: Step) -> list[Path]:
+    """Plots and tables a step wrote under ``out`` (its own folder or files named after it)."""
+    folder = out / step.name
+    found = sorted(folder.rglob("*")) if folder.is_dir() else []
+    found += sorted(p for p in out.glob(f"{step.name}*") if p.is_file())
+    return [p for p in found if p.suffix in (".png", ".csv", ".md", ".json") and p.name != "trials.jsonl"]
+
+
+def report(results: list[dict], out: Path, quick: bool, dataset: Path) -> str:
+    failed = [r["step"].name for r in results if r["status"] != 0]
+    lines = [f"# ZeroWBC benchmarks ({'quick' if quick else 'full'} mode)", "",
+             f"- date: {datetime.datetime.now(datetime.timezone.utc):%Y-%m-%d %H:%M} UTC",
+             f"- machine: {machine()}", f"- commit: {commit()}", f"- dataset: {dataset}",
+             f"- results: {len(results) - len(failed)} of {len(results)} benchmarks ran"
+             + (f"; failed: {', '.join(failed)}" if failed else ""), ""]
+    for r in results:
+        step = r["step"]
+        lines += [f"## {step.name}", "", f"`{r['command']}`: exit status {r['status']}, {r['seconds']:.0f} s", ""]
+        if r["status"] != 0:
+            tail = "\n".join(r["stderr"].strip().splitlines()[-15:])
+            lines += ["```", tail, "```", ""]
+        lines += [r["stdout"].strip(), ""]
+        for path in files_of(out, step):
+            rel = path.relative_to(out).as_posix()
+            lines.append(f"![{rel}]({rel})" if path.suffix == ".png" else f"- [{rel}]({rel})")
+        lines.append("")
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--quick", action="store_true", help="small inputs, every code path (CI)")
+    parser.add_argument("--dataset", default="outputs/egosynth_v1", help="built dataset for the full mode")
+    parser.add_argument("--out", default=None, help="default: outputs/benchmarks/all (quick: all_quick)")
+    parser.add_argument("--only", nargs="+", choices=[s.name for s in STEPS], help="run only these benchmarks")
+    args = parser.parse_args(argv)
+    out = Path(args.out or ("outputs/benchmarks/all_quick" if args.quick else "outputs/benchmarks/all")).resolve()
+    out.mkdir(parents=True, exist_ok=True)
+    steps = [s for s in STEPS if not args.only or s.name in args.only]
+    needs_dataset = any("{dataset}" in a for s in steps for a in (s.quick if args.quick else s.full))
+    dataset = Path(args.dataset).resolve()
+    if needs_dataset and args.quick:
+        dataset = build_quick_dataset(out)
+    elif needs_dataset and not dataset.is_dir():
+        print(f"run_all: no dataset at {dataset}; build it (see --help) or pass --dataset", file=sys.stderr)
+        return 2
+    results = []
+    for step in steps:
+        print(f"run_all: {step.name} ...", file=sys.stderr, flush=True)
+        result = run_step(step, args.quick, out, dataset)
+        print(f"run_all: {step.name}: exit {result['status']}, {result['seconds']:.0f} s", file=sys.stderr, flush=True)
+        results.append(result)
+    from zerowbc_envs.utils.atomic import atomic_write_text
+
+    atomic_write_text(out / "report.md", report(results, out, args.quick, dataset) + "\n")
+    print(f"run_all: report {out / 'report.md'}", file=sys.stderr)
+    return 0 if all(r["status"] == 0 for r in results) else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
