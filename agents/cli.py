@@ -6,6 +6,7 @@ never the reverse.
     zerowbc train --out-dir runs/tuned --motions DIR --init-from runs/tracker/checkpoint.pt
     zerowbc evaluate --policy runs/tracker/checkpoint.pt --out runs/tracker/eval [--videos]
     zerowbc export --policy runs/tracker/checkpoint.pt --out runs/tracker/export
+    zerowbc play wave_right [--policy PATH|feedforward] [--out video.mp4] [--camera tracking|front34]
 """
 
 from __future__ import annotations
@@ -45,6 +46,12 @@ def _load_policy(spec: str):
     from agents.policies import load_policy
 
     return load_policy(spec)
+
+
+def _demo_frames(env):
+    from agents.viz import EpisodeRenderer
+
+    return EpisodeRenderer(env)
 
 
 def _train_overrides(args: argparse.Namespace) -> dict:
@@ -146,6 +153,7 @@ def build_parser() -> argparse.ArgumentParser:
     next(a for a in demo._actions if a.dest == "policy").help = (
         "'feedforward' (the reference-feedforward baseline) or a policy file "
         f"(default here: {default_policy_spec()})")
+    demo.set_defaults(frame_renderer=_demo_frames)  # the reference ghost and labelled targets (agents.viz)
 
     train = commands.add_parser("train", help="train the asymmetric PPO tracker (TorchRL); checkpoints and resumes")
     train.add_argument("--out-dir", dest="out_dir", help="run folder (checkpoint.pt, history.json, tensorboard/)")
@@ -204,6 +212,10 @@ def build_parser() -> argparse.ArgumentParser:
     from agents.run_task import add_parser as add_run_command
 
     add_run_command(commands)
+
+    from agents.play import add_parser as add_play_command
+
+    add_play_command(commands)
     return parser
 
 

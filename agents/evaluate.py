@@ -6,21 +6,80 @@ perturbed start states (the training reset noise, scaled). Reported per clip and
 MPJAE, MPJVE, MPIPE, MPIVE (the episode means of the env's per-step metrics), success (no
 termination), how the episode ended (``end_reason`` and ``termination_cause``, the fields and
 values of ``zerowbc demo``'s report) and the fraction of the clip completed.
+
+For notebooks: ``evaluate`` takes a :class:`MotionLibrary` or a list of :class:`MotionClip` as well
+as a folder, a motion file or ``"builtin"``, and its result (a dict, written as JSON by ``zerowbc
+evaluate``) has :attr:`EvaluationResults.records`, one flat dict per clip, so that
+``pandas.DataFrame(results.records)`` is the per-clip table; :func:`to_records` does the same for a
+loaded ``evaluation.json``.
 """
 
 from __future__ import annotations
 
 import json
+from collections.abc import Callable, Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from agents.policies import CheckpointPolicy, Policy
+from agents.viz import EpisodeRenderer
 from zerowbc_envs.metrics import METRIC_NAMES
+from zerowbc_envs.motion.clip import MotionClip
+from zerowbc_envs.motion.library import MotionLibrary
 from zerowbc_envs.tasks.tracking.config import ResetNoiseConfig, TrackingEnvConfig, ablation
 from zerowbc_envs.tasks.tracking.env import G1InteractiveTrackingEnv
 from zerowbc_envs.tasks.tracking.terminations import episode_end
 from zerowbc_envs.utils.atomic import atomic_path, atomic_write_text
+
+Motions = str | Path | MotionLibrary | Sequence[MotionClip]
+# Run-level fields repeated in every record, so that records of several runs concatenate.
+RECORD_CONTEXT: tuple[str, ...] = ("policy", "motions", "seed")
+
+
+class EvaluationResults(dict):
+    """What :func:`evaluate` returns: the JSON-ready dict (``per_clip``, ``mean``, settings), plus a
+    per-clip table for notebooks."""
+
+    @property
+    def records(self) -> list[dict[str, Any]]:
+        """One flat dict per clip (see :func:`to_records`): ``pandas.DataFrame(results.records)``."""
+        return to_records(self)
+
+    def to_dataframe(self):
+        """The records as a ``pandas.DataFrame`` (pandas is optional; :attr:`records` needs nothing)."""
+        try:
+            import pandas as pd
+        except ImportError as error:
+            raise ImportError("to_dataframe() needs pandas; without it use pandas-free `results.records`") from error
+        return pd.DataFrame(self.records)
+
+
+def to_records(results: dict[str, Any]) -> list[dict[str, Any]]:
+    """Per-clip rows of an evaluation (the result of :func:`evaluate` or a loaded evaluation.json):
+    ``clip``, the run's policy, motions and seed, then the clip's values (metrics, success, steps,
+    completed, end fields; with several episodes ``terminations`` as one ``;``-joined string of each
+    episode's termination cause, ``none`` for an episode without a failure)."""
+    rows = []
+    for name, clip in results["per_clip"].items():
+        row: dict[str, Any] = {"clip": name, **{key: results[key] for key in RECORD_CONTEXT}}
+        for key, value in clip.items():
+            row[key] = ";".join(v or "none" for v in value) if isinstance(value, list) else value
+        rows.append(row)
+    return rows
+
+
+def motion_source(motions: Motions) -> tuple[str, list[MotionClip] | None]:
+    """(label for the results, clips for the env or None to load ``motions`` from its config string)."""
+    if isinstance(motions, str | Path):
+        return str(motions), None
+    clips = list(motions.clips if isinstance(motions, MotionLibrary) else motions)
+    wrong = [type(c).__name__ for c in clips if not isinstance(c, MotionClip)]
+    if wrong or not clips:
+        raise TypeError(f"motions must be 'builtin', a path, a MotionLibrary or a non-empty list of MotionClip; "
+                        f"got {'an empty list' if not clips else 'a list holding ' + wrong[0]}")
+    return f"{len(clips)} clips in memory", clips
 
 
 def evaluation_config(policy: Policy, motions: str = "builtin", render_size=(360, 480),
@@ -31,15 +90,19 @@ def evaluation_config(policy: Policy, motions: str = "builtin", render_size=(360
     return ablation(variant, base)
 
 
-def run_episode(env: G1InteractiveTrackingEnv, policy: Policy, clip: str, seed: int, frames: list | None) -> dict:
-    """One episode of ``clip`` from its first frame; its mean metrics, success and completion."""
+def run_episode(env: G1InteractiveTrackingEnv, policy: Policy, clip: str, seed: int, frames: list | None,
+                render: Callable[[], np.ndarray] | None = None) -> dict:
+    """One episode of ``clip`` from its first frame; its mean metrics, success and completion.
+
+    With ``frames``, each frame (``render()``, default ``env.render()``) is appended to it."""
+    render = render or env.render
     obs, _ = env.reset(seed=seed, options={"clip": clip, "start_frame": 0})
     if frames is not None:
-        frames.append(env.render())
+        frames.append(render())
     while True:
         obs, _, terminated, truncated, info = env.step(policy(env, obs))
         if frames is not None:
-            frames.append(env.render())
+            frames.append(render())
         if terminated or truncated:
             break
     episode = info["motion_episode"]
@@ -58,10 +121,14 @@ def training_settings(policy: Policy) -> dict | None:
             "clip_negative_rewards": policy.clip_negative_rewards}
 
 
-def evaluate(policy: Policy, motions: str = "builtin", clips: list[str] | None = None, seed: int = 0,
+def evaluate(policy: Policy, motions: Motions = "builtin", clips: list[str] | None = None, seed: int = 0,
              video_dir: str | Path | None = None, episodes: int = 1, reset_noise_scale: float = 0.0,
-             progress: bool = False, desc: str | None = None) -> dict:
-    """Run ``policy`` over the clips; returns {"per_clip": {...}, "mean": {...}, ...}.
+             progress: bool = False, desc: str | None = None) -> EvaluationResults:
+    """Run ``policy`` over the clips; returns {"per_clip": {...}, "mean": {...}, ...} with ``.records``.
+
+    ``motions``: ``"builtin"``, a motion file or folder, a :class:`MotionLibrary` or a list of
+    :class:`MotionClip` (then ``results["motions"]`` says how many clips were given). Videos
+    (``video_dir``) show the reference as a ghost and the labelled targets (:mod:`agents.viz`).
 
     With ``reset_noise_scale`` > 0 each clip's start state is perturbed (the training reset noise
     times the scale) and ``episodes`` seeds per clip are run; per-clip values are then means over
@@ -74,8 +141,10 @@ def evaluate(policy: Policy, motions: str = "builtin", clips: list[str] | None =
         raise ValueError(f"episodes must be >= 1, got {episodes}")
     if episodes > 1 and reset_noise_scale == 0.0:
         raise ValueError("without reset noise every episode of a clip is the same; set reset_noise_scale > 0")
-    config = evaluation_config(policy, motions, reset_noise_scale=reset_noise_scale)
-    env = G1InteractiveTrackingEnv(config, render_mode="rgb_array" if video_dir else None)
+    label, given = motion_source(motions)
+    config = evaluation_config(policy, label if given is None else "builtin", reset_noise_scale=reset_noise_scale)
+    env = G1InteractiveTrackingEnv(config, motions=given)
+    renderer = EpisodeRenderer(env) if video_dir else None
     names = clips or list(env.clip_names)
     unknown = sorted(set(names) - set(env.clip_names))
     if unknown:
@@ -88,7 +157,7 @@ def evaluate(policy: Policy, motions: str = "builtin", clips: list[str] | None =
         bar.set_postfix_str(name, refresh=False)
         for k in range(episodes):
             frames = [] if video_dir and k == 0 else None
-            runs.append(run_episode(env, policy, name, seed + k, frames))
+            runs.append(run_episode(env, policy, name, seed + k, frames, renderer))
             if frames:
                 write_video(Path(video_dir) / f"{name}.mp4", frames, env.metadata["render_fps"])
             bar.update(1)
@@ -99,12 +168,14 @@ def evaluate(policy: Policy, motions: str = "builtin", clips: list[str] | None =
                               "success": float(np.mean([r["success"] for r in runs])), "episodes": episodes,
                               "terminations": [r["termination_cause"] for r in runs]}
     bar.close()
+    if renderer is not None:
+        renderer.close()
     env.close()
     mean = {k: float(np.mean([c[k] for c in per_clip.values()])) for k in METRIC_NAMES}
     mean["success_rate"] = float(np.mean([c["success"] for c in per_clip.values()]))
     mean["completed"] = float(np.mean([c["completed"] for c in per_clip.values()]))
-    return {"policy": policy.name, "training": training_settings(policy), "motions": motions, "seed": seed,
-            "episodes": episodes, "reset_noise_scale": reset_noise_scale, "per_clip": per_clip, "mean": mean}
+    return EvaluationResults(policy=policy.name, training=training_settings(policy), motions=label, seed=seed,
+                             episodes=episodes, reset_noise_scale=reset_noise_scale, per_clip=per_clip, mean=mean)
 
 
 def write_video(path: Path, frames: list[np.ndarray], fps: int) -> None:

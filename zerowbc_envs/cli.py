@@ -226,9 +226,10 @@ def with_inset(frame: np.ndarray, inset_source: np.ndarray) -> np.ndarray:
 
 
 def rollout(env: gym.Env, policy: Policy, clip: str, seed: int, writer, inset: bool,
-            progress: bool = False, desc: str | None = None) -> Rollout:
+            progress: bool = False, desc: str | None = None,
+            render: Callable[[], np.ndarray] | None = None) -> Rollout:
     """One episode from the clip's first frame, each frame appended to ``writer``; with ``progress``,
-    a bar of its steps on stderr."""
+    a bar of its steps on stderr. ``render``: what draws a frame (default ``env.render()``)."""
     from tqdm import tqdm
 
     base = env.unwrapped
@@ -236,7 +237,7 @@ def rollout(env: gym.Env, policy: Policy, clip: str, seed: int, writer, inset: b
     clip_index = base.clip_names.index(clip)
 
     def frame() -> np.ndarray:
-        image = env.render()
+        image = render() if render is not None else env.render()
         return with_inset(image, base.render_camera("chest_camera")) if inset else image
 
     obs, _ = env.reset(seed=seed, options={"clip": clip, "start_frame": 0})
@@ -326,7 +327,8 @@ def config_summary(config: TrackingEnvConfig, motions: str, variant: str) -> dic
 
 
 def demo_clip(env: gym.Env, policy: Policy, args: argparse.Namespace, clip: str, out: Path,
-              motions: str, desc: str | None = None) -> dict[str, Any]:
+              motions: str, desc: str | None = None,
+              render: Callable[[], np.ndarray] | None = None) -> dict[str, Any]:
     import imageio.v2 as imageio
 
     base = env.unwrapped
@@ -339,7 +341,7 @@ def demo_clip(env: gym.Env, policy: Policy, args: argparse.Namespace, clip: str,
                                     pixelformat="yuv420p", macro_block_size=2, ffmpeg_log_level="error")
         try:
             result = rollout(env, policy, clip, args.seed, writer, inset=not args.no_inset,
-                             progress=not args.quiet, desc=desc)
+                             progress=not args.quiet, desc=desc, render=render)
         finally:
             writer.close()
     horizon = min(result.reference_seconds, args.seconds or math.inf)
@@ -392,11 +394,15 @@ def cmd_demo(args: argparse.Namespace) -> int:
     out = writable_folder(args.out)
     longest_s = max(library[name].num_frames / library.fps for name in clips)
     env = make_env(library, args.size, args.seconds or longest_s + 1.0, getattr(policy, "variant", "ours"))
+    # A higher layer may draw the frames (agents.viz: the reference ghost, labelled targets).
+    renderer = args.frame_renderer(env) if getattr(args, "frame_renderer", None) else None
     try:
         motions = str(args.motions) if args.motions else "builtin"
-        rows = [demo_clip(env, policy, args, clip, out, motions, desc=f"{clip} ({k}/{len(clips)})")
+        rows = [demo_clip(env, policy, args, clip, out, motions, desc=f"{clip} ({k}/{len(clips)})", render=renderer)
                 for k, clip in enumerate(clips, 1)]
     finally:
+        if renderer is not None:
+            renderer.close()
         env.close()
     print(summary_table(rows))
     print(f"outputs in {out}")
@@ -522,6 +528,8 @@ def main(argv: Sequence[str] | None = None, parser: argparse.ArgumentParser | No
         return args.run(args)
     except CLIError as error:
         parser.exit(2, f"zerowbc {args.command}: error: {error}\n")
+    except KeyboardInterrupt:  # Ctrl-C outside a trainer's own handler (e.g. while loading): one line
+        parser.exit(130, f"zerowbc {args.command}: interrupted\n")
     except OSError as error:  # a full disk, a vanished folder: what the system said, not a traceback
         where = f" ({error.filename})" if getattr(error, "filename", None) else ""
         parser.exit(2, f"zerowbc {args.command}: error: {error.strerror or error}{where}\n")
