@@ -15,12 +15,26 @@ For every task and trial seed (a random layout, start and camera, the target in 
 - ``text_kin``/``text_tracked`` and ``image_kin``/``image_tracked``: the modality ablation (the
   generator sees only the instruction, or only the image), interactive tracker.
 
+With ``--closed-loop`` (beyond the paper; :mod:`generation.pipeline.closed_loop`), also:
+
+- ``closed_kin``/``closed_tracked``: closed-loop replanning every ``--replan-every`` s from the current
+  view, with an ideal tracker (the robot on the reference; the final spliced reference judged
+  kinematically) and with the interactive tracker in the physics;
+- the dynamic variant, the task's prop displaced 0.5-1.0 m sideways at 1.0 s
+  (:mod:`generation.pipeline.dynamic`), judged against the moved prop: ``dyn_open_kin`` and
+  ``dyn_open_tracked`` (the open-loop motion, as ``gen_kin``/``interactive``), ``dyn_closed_kin`` and
+  ``dyn_closed_tracked``.
+
+Their settings go to ``closed_loop.json`` beside ``settings.json``, so the closed-loop columns can be
+added to a folder that holds the default run's results.
+
 Each (task, seed, condition) result is appended to ``trials.jsonl`` under ``--out`` as soon as it
 is known, so a stopped run resumes where it stopped (same settings). The report (``tasks.md``,
 ``tasks.csv``) counts what is there.
 
     python benchmarks/tasks.py [--trials 50] [--workers 2] [--general-policy PATH] [--out outputs/benchmarks/tasks]
     python benchmarks/tasks.py --quick        # 2 trials per task, short motions: every code path, for CI
+    python benchmarks/tasks.py --closed-loop [--replan-every 1.0] [--latency-s 0.4]   # adds the closed-loop columns
 """
 
 from __future__ import annotations
@@ -51,6 +65,10 @@ ABLATION = {"image_text": ("gen_kin", "interactive"), "text": ("text_kin", "text
             "image": ("image_kin", "image_tracked")}
 LABELS = {"demo_kin": "demonstration, kinematic", "demo_tracked": "demonstration, tracked",
           "gen_kin": "generated, kinematic", "interactive": "interactive tracker", "general": "general tracker"}
+CLOSED_CONDITIONS = ("closed_kin", "closed_tracked", "dyn_open_kin", "dyn_open_tracked", "dyn_closed_kin",
+                     "dyn_closed_tracked")
+CLOSED_LABELS = {"static": ("gen_kin", "closed_kin", "interactive", "closed_tracked"),
+                 "dynamic": ("dyn_open_kin", "dyn_closed_kin", "dyn_open_tracked", "dyn_closed_tracked")}
 PAPER = {  # the paper's real-robot success rates (interactive / general tracker; zero-shot: ZeroWBC)
     "ball_kicking": "78 / 60", "sofa_sitting": "84 / 48", "chair_navigation": "90", "chair_sitting": "76",
 }
@@ -81,10 +99,19 @@ def _init(settings: dict) -> None:
     from generation.vlm.model import MotionGenerator
 
     config = PipelineConfig(max_tokens=settings["max_tokens"], hold_s=settings["hold_s"])
+    generator = MotionGenerator.from_pretrained(settings["generator"])
     _STATE.update(settings=settings, config=config, renderer=EgoRenderer(), retargeter=scene_retargeter(config),
-                  generate=local_generation(MotionGenerator.from_pretrained(settings["generator"])),
-                  policy=load_policy(settings["policy"]),
+                  generator=generator, generate=local_generation(generator), policy=load_policy(settings["policy"]),
                   general=load_policy(settings["general_policy"]) if settings["general_policy"] else None)
+    closed = settings.get("closed_loop")
+    if closed is not None:
+        from generation.pipeline.closed_loop import ClosedLoopConfig
+        from generation.pipeline.dynamic import PropMove
+
+        _STATE.update(closed=ClosedLoopConfig(replan_every_s=closed["replan_every_s"],
+                                              horizon_tokens=closed["horizon_tokens"], latency_s=closed["latency_s"],
+                                              max_duration_s=closed["duration_s"]),
+                      move=PropMove())
 
 
 def _physical(clip, trial, policy, seed: int) -> dict:
@@ -105,6 +132,42 @@ def _kinematic(clip, trial) -> dict:
     return judge_kinematic(trial.goal, clip_body_track(clip)).to_dict()
 
 
+def _closed_loop(trial, image, policy, move) -> dict:
+    from generation.pipeline.closed_loop import run_closed_loop
+
+    start = time.perf_counter()
+    result = run_closed_loop(trial, image, _STATE["generator"], _STATE["renderer"], policy, _STATE["closed"],
+                             _STATE["config"], _STATE["retargeter"], move, variant=getattr(policy, "variant", "ours"))
+    summary = result.summary()
+    verdict = result.kinematic if policy is None else result.physical
+    extra = {} if policy is None else {"reference_kinematic": result.kinematic.success}
+    return {**verdict.to_dict(), **extra, "tokens": summary["tokens"], "latency": summary["latency"],
+            "seconds": time.perf_counter() - start}
+
+
+def _closed_units(trial, image, clip, wanted: set[str]) -> dict[str, dict]:
+    """The closed-loop and dynamic conditions of one trial (``clip``: its open-loop generated clip, if needed)."""
+    from generation.pipeline.closed_loop import track_with_move
+    from generation.pipeline.dynamic import moved_goal, plan_move
+    from zerowbc_envs.tasks.interaction.record import clip_body_track
+    from zerowbc_envs.tasks.interaction.success import judge_kinematic
+
+    out, move, policy = {}, _STATE["move"], _STATE["policy"]
+    if "dyn_open_kin" in wanted:
+        goal = moved_goal(trial.goal, plan_move(trial, move))
+        out["dyn_open_kin"] = judge_kinematic(goal, clip_body_track(clip)).to_dict()
+    if "dyn_open_tracked" in wanted:
+        start = time.perf_counter()
+        _, verdict, _, _ = track_with_move(trial, clip, policy, move, _STATE["config"],
+                                           variant=getattr(policy, "variant", "ours"))
+        out["dyn_open_tracked"] = {**verdict.to_dict(), "seconds": time.perf_counter() - start}
+    for name, world_policy, moving in (("closed_kin", None, None), ("closed_tracked", policy, None),
+                                       ("dyn_closed_kin", None, move), ("dyn_closed_tracked", policy, move)):
+        if name in wanted:
+            out[name] = _closed_loop(trial, image, world_policy, moving)
+    return out
+
+
 def run_unit(task: str, seed: int, wanted: list[str]) -> list[dict]:
     """The wanted conditions of one trial, as result records."""
     from generation.data.procedural import generate_with_info
@@ -120,18 +183,23 @@ def run_unit(task: str, seed: int, wanted: list[str]) -> list[dict]:
         out["demo_kin"] = _kinematic(clip, trial)
         if "demo_tracked" in wanted:
             out["demo_tracked"] = _physical(clip, trial, _STATE["policy"], seed)
+    open_loop = None  # the image + text clip, for the dynamic variant's open-loop columns
+    dynamic_open = {"dyn_open_kin", "dyn_open_tracked"} & set(wanted)
     for modality, (kin, tracked) in ABLATION.items():
         physical = [c for c in (tracked, "general" if modality == "image_text" else None) if c in wanted]
-        if kin not in wanted and not physical:
+        if kin not in wanted and not physical and not (modality == "image_text" and dynamic_open):
             continue
         seen_image, seen_text = ablate(image, trial.instruction, modality)
         generated = _STATE["generate"](seen_image, seen_text, config.max_tokens)
         clip = to_clip(generated.motion, trial.staged.spec, config, retargeter)
+        open_loop = clip if modality == "image_text" else open_loop
         out[kin] = {**_kinematic(clip, trial), "tokens": len(generated.tokens)}
         if tracked in wanted:
             out[tracked] = _physical(clip, trial, _STATE["policy"], seed)
         if "general" in wanted and modality == "image_text" and _STATE["general"] is not None:
             out["general"] = _physical(clip, trial, _STATE["general"], seed)
+    if set(CLOSED_CONDITIONS) & set(wanted):
+        out.update(_closed_units(trial, image, open_loop, set(wanted)))
     return [{"task": task, "seed": seed, "condition": c, **v} for c, v in out.items() if c in wanted]
 
 
@@ -150,7 +218,22 @@ def load_records(path: Path) -> list[dict]:
 
 def conditions(args: argparse.Namespace) -> list[str]:
     out = [c for c in MAIN_CONDITIONS if c != "general" or args.general_policy]
-    return out + [c for m in ("text", "image") for c in ABLATION[m]]
+    return out + [c for m in ("text", "image") for c in ABLATION[m]] + (list(CLOSED_CONDITIONS) if args.closed_loop
+                                                                         else [])
+
+
+def closed_settings(args: argparse.Namespace) -> dict | None:
+    if not args.closed_loop:
+        return None
+    return {"replan_every_s": args.replan_every, "horizon_tokens": args.horizon, "latency_s": args.latency_s,
+            "duration_s": args.closed_duration_s, "move": {"time_s": 1.0, "distance": [0.5, 1.0]}}
+
+
+def _check_settings(path: Path, settings: dict) -> None:
+    """Results in a folder are only resumed under the settings that made them."""
+    if path.is_file() and json.loads(path.read_text()) != settings:
+        sys.exit(f"tasks: {path.parent} holds results made with other settings ({path}); pass another --out")
+    atomic_write_text(path, json.dumps(settings, indent=2) + "\n")
 
 
 def run(args: argparse.Namespace) -> list[dict]:
@@ -158,10 +241,11 @@ def run(args: argparse.Namespace) -> list[dict]:
     out.mkdir(parents=True, exist_ok=True)
     settings = {"generator": str(args.generator), "policy": str(args.policy), "general_policy": args.general_policy,
                 "max_tokens": args.max_tokens, "hold_s": args.hold_s}
-    settings_path = out / "settings.json"
-    if settings_path.is_file() and json.loads(settings_path.read_text()) != settings:
-        sys.exit(f"tasks: {out} holds results made with other settings ({settings_path}); pass another --out")
-    atomic_write_text(settings_path, json.dumps(settings, indent=2) + "\n")
+    closed = closed_settings(args)
+    _check_settings(out / "settings.json", settings)
+    if closed is not None:
+        _check_settings(out / "closed_loop.json", closed)
+        settings = {**settings, "closed_loop": closed}  # for the workers; settings.json keeps the base ones
     log = out / "trials.jsonl"
     done = {(r["task"], r["seed"], r["condition"]) for r in load_records(log)}
     units = []
@@ -235,11 +319,56 @@ def report(records: list[dict], args: argparse.Namespace) -> str:
     for task, reasons in failure_reasons(records, "interactive").items():
         if reasons:
             lines.append(f"- {task}: " + "; ".join(reasons))
+    if any(r["condition"] in CLOSED_CONDITIONS for r in records):
+        lines += closed_report(records, tasks, args)
     cpu = platform.processor() or platform.machine()
     lines += ["", f"Settings: generator {args.generator}, interactive tracker {args.policy}, general tracker "
                   f"{args.general_policy or 'none given'}, max tokens {args.max_tokens or 'the generator limit'}, "
                   f"hold {args.hold_s} s; 95 % Wilson intervals. Machine: {cpu}, {os.cpu_count()} cores."]
     return "\n".join(lines)
+
+
+def closed_report(records: list[dict], tasks: list[str], args: argparse.Namespace) -> list[str]:
+    """The closed-loop table (open / closed loop per column, on the same trials), the replans' wall latency
+    and the failures."""
+    paired = {(r["task"], r["seed"]) for r in records if r["condition"] in CLOSED_CONDITIONS}
+    counts = tally([r for r in records if (r["task"], r["seed"]) in paired])
+    short = lambda task, c: cell(counts, task, c).split(" (")[0]  # noqa: E731
+    per_task = ", ".join(f"{t} {sum(p[0] == t for p in paired)}" for t in tasks)
+    lines = ["", f"Closed loop (beyond the paper): open loop / closed loop on the same trials ({per_task}), "
+                 f"replanning every {args.replan_every} s (latency modelled: {args.latency_s} s); dynamic: the "
+                 f"task's prop moved 0.5-1.0 m sideways at 1 s",
+             "", "| task | static, kinematic | static, tracked | dynamic, kinematic | dynamic, tracked |",
+             "|---|---|---|---|---|"]
+    for task in tasks:
+        row = [" / ".join(short(task, c) for c in pair) for variant in CLOSED_LABELS.values()
+               for pair in (variant[:2], variant[2:])]
+        lines.append(f"| {task} | " + " | ".join(row) + " |")
+    stages: dict[str, list[float]] = collections.defaultdict(list)
+    peaks: dict[str, float] = collections.defaultdict(float)
+    replans = within = 0
+    for r in records:
+        latency = r.get("latency") or {}
+        replans += latency.get("replans", 0)
+        within += latency.get("within_latency", 0)
+        for stage, value in latency.items():
+            if isinstance(value, dict):
+                stages[stage].append(value["median"])
+                peaks[stage] = max(peaks[stage], value["max"])
+    if stages:
+        lines += ["", f"Wall time per replan, over {replans} replans (median of the trials' medians / max, ms; "
+                      "simulated time stands still meanwhile):", "",
+                  "| " + " | ".join(stages) + " |", "|---" * len(stages) + "|",
+                  "| " + " | ".join(f"{1e3 * float(np.median(v)):.0f} / {1e3 * peaks[k]:.0f}"
+                                    for k, v in stages.items()) + " |"]
+        if args.latency_s > 0:
+            lines += ["", f"{within} of {replans} replans took no longer than the modelled {args.latency_s} s."]
+    for condition in ("closed_tracked", "dyn_closed_tracked"):
+        reasons = {t: v for t, v in failure_reasons(records, condition).items() if v}
+        if reasons:
+            lines += ["", f"Commonest failures, {condition}:", ""]
+            lines += [f"- {task}: " + "; ".join(v) for task, v in reasons.items()]
+    return lines
 
 
 def write_csv(records: list[dict], path: Path) -> None:
@@ -264,9 +393,20 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser.add_argument("--hold-s", dest="hold_s", type=float, help="hold the last pose (default 2.5 s; --quick: 0.5)")
     parser.add_argument("--workers", type=int, default=1)
     parser.add_argument("--out", default="outputs/benchmarks/tasks")
-    parser.add_argument("--quick", action="store_true", help="2 trials per task, 8-token motions, 0.5 s hold")
+    parser.add_argument("--quick", action="store_true",
+                        help="2 trials per task, 8-token motions, 0.5 s hold (closed loop: 2 s of replanning)")
+    parser.add_argument("--closed-loop", dest="closed_loop", action="store_true",
+                        help="add the closed-loop and dynamic-prop conditions")
+    parser.add_argument("--replan-every", dest="replan_every", type=float, default=1.0, help="closed loop: s between views")
+    parser.add_argument("--horizon", type=int, help="closed loop: tokens per plan (default: the fewest that cover "
+                                                    "the interval until the next plan)")
+    parser.add_argument("--latency-s", dest="latency_s", type=float, default=0.0,
+                        help="closed loop: simulated delay from a view to its plan's use (the real system's ~0.4 s)")
+    parser.add_argument("--closed-duration-s", dest="closed_duration_s", type=float,
+                        help="closed loop: no view after this many simulated s (default 15; --quick: 2)")
     args = parser.parse_args(argv)
-    quick = {"trials": 2, "max_tokens": 8, "hold_s": 0.5} if args.quick else {"trials": 50, "hold_s": 2.5}
+    quick = ({"trials": 2, "max_tokens": 8, "hold_s": 0.5, "closed_duration_s": 2.0} if args.quick
+             else {"trials": 50, "hold_s": 2.5, "closed_duration_s": 15.0})
     for name, value in quick.items():  # what the command line leaves out
         if getattr(args, name) is None:
             setattr(args, name, value)
@@ -274,6 +414,14 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         args.out = "outputs/benchmarks/tasks_quick"
     if not 1 <= args.trials <= 10_000 or not 1 <= args.workers <= 64:
         parser.error("--trials must be in 1..10000 and --workers in 1..64")
+    if args.closed_loop:
+        from generation.pipeline.closed_loop import ClosedLoopConfig
+
+        try:
+            ClosedLoopConfig(replan_every_s=args.replan_every, horizon_tokens=args.horizon, latency_s=args.latency_s,
+                             max_duration_s=args.closed_duration_s)
+        except ValueError as error:
+            parser.error(str(error))
     return args
 
 

@@ -21,7 +21,7 @@ import numpy as np
 from generation.data.camera import ChestCamera, nominal_chest_camera
 from generation.data.instructions import instruction as sample_instruction
 from generation.data.samples import ball_within_sight, checked_view, target_in_frame
-from generation.data.scene import Scene, sample_scene
+from generation.data.scene import Pose2D, Scene, sample_scene
 from generation.data.scene_props import StagedScene, express, stage
 from zerowbc_envs.tasks.interaction.success import TASK_IDS, TaskGoal
 
@@ -51,6 +51,9 @@ class Trial:
     camera: ChestCamera
     instruction: str
     goal: TaskGoal
+    # The start frame's pose in the room's (world) frame: new views (closed-loop replanning) are rendered
+    # there, since the room's walls stay in the world frame (generation.data.scene_props.express).
+    origin: Pose2D = Pose2D(0.0, 0.0, 0.0)
 
     @property
     def scene(self) -> Scene:
@@ -92,7 +95,7 @@ def sample_trial(task: str, seed: int, renderer, camera: ChestCamera | None = No
             continue
         local = express(staged, scene.start)
         words = sample_instruction(scene, rng)
-        trial = Trial(task, int(seed), local, cam, words, task_goal(task, local))
+        trial = Trial(task, int(seed), local, cam, words, task_goal(task, local), origin=scene.start)
         # The world-frame view, as the dataset renders it (the room's walls stay in the world frame).
         start = scene.start
         return trial, renderer.render_camera(staged.spec, cam, start.x, start.y, start.yaw).rgb

@@ -48,3 +48,24 @@ def test_quick_run_fills_every_condition_and_resumes(tmp_path, capsys):
     # Other settings into the same folder are refused.
     with pytest.raises(SystemExit, match="other settings"):
         script.main([*argv, "--hold-s", "1.0"])
+
+
+def test_closed_loop_columns_are_added_behind_a_flag_and_resume(tmp_path, capsys):
+    script = load_script()
+    argv = ["--quick", "--tasks", "ball_kicking", "--trials", "1", "--out", str(tmp_path)]
+    assert script.main([*argv, "--closed-loop", "--closed-duration-s", "1.5"]) == 0
+    records = [json.loads(line) for line in (tmp_path / "trials.jsonl").read_text().splitlines()]
+    closed = {r["condition"]: r for r in records if r["condition"] in script.CLOSED_CONDITIONS}
+    assert set(closed) == set(script.CLOSED_CONDITIONS)
+    assert all(isinstance(r["success"], bool) and r["reason"] for r in closed.values())
+    assert closed["closed_tracked"]["latency"]["replans"] == 1 and "reference_kinematic" in closed["closed_tracked"]
+    assert "Closed loop (beyond the paper)" in (tmp_path / "tasks.md").read_text()
+    # The default run's settings are untouched (its results resume), the closed loop's are kept apart.
+    assert "closed_loop" not in json.loads((tmp_path / "settings.json").read_text())
+    assert json.loads((tmp_path / "closed_loop.json").read_text())["duration_s"] == 1.5
+    assert script.main(argv) == 0
+    assert "0 trials to run" in capsys.readouterr().err
+    with pytest.raises(SystemExit, match="other settings"):
+        script.main([*argv, "--closed-loop", "--closed-duration-s", "1.5", "--replan-every", "0.5"])
+    with pytest.raises(SystemExit):
+        script.parse_args([*argv, "--closed-loop", "--latency-s", "2.0"])

@@ -284,6 +284,38 @@ class TrackingCore:
                         idx.joint_qvel, qpos, qvel)
         return qpos, qvel
 
+    # ------------------------------------------------------------------ reference swap
+    def replace_reference(self, clip: MotionClip, frame: int = 0) -> None:
+        """Track ``clip`` from its ``frame`` on (control-rate frames) in the single environment, mid-episode.
+
+        For replanning: the physics (robot, props), the episode step, its metric sums and the start
+        bookkeeping are kept; only the reference rows change, so the next observation, reward and
+        clip-end check read ``clip``. The props are placed at reset only, so ``clip`` must name the
+        same props (in the same poses) as the clip it replaces. A clip at another frame rate is
+        resampled to the control rate first.
+        """
+        if self.num_envs != 1:
+            raise ValueError(f"replace_reference swaps the reference of the single environment, "
+                             f"this core holds {self.num_envs}")
+        current = int(self.clip[0])
+        (clip,) = load_motions(self.config, [clip])
+        scene = clip.scene if self.config.scene.enabled else None
+        where = f"replacement clip {clip.name!r}'s scene"
+        if self.scenes.pool.slot_props(scene, where) != self.scenes.clip_props[current]:
+            raise ValueError(f"{where} names other props than the clip it replaces "
+                             f"({self.bank.names[current]!r}); props are placed at reset, so a replacement "
+                             f"must name the same props in the same poses")
+        if isinstance(frame, bool) or not isinstance(frame, int | np.integer) or not 0 <= frame < clip.num_frames:
+            raise ValueError(f"frame must be an index into the replacement clip (0..{clip.num_frames - 1}), "
+                             f"got {frame!r}")
+        clips = list(self.clips)
+        clips[current] = clip
+        bank = ReferenceBank(clips, self.config.control_dt)  # checks the clip before anything changes
+        self.clips, self.bank = clips, bank
+        self.row_start[0] = bank.offsets[current]
+        self.last_row[0] = bank.offsets[current] + bank.lengths[current] - 1
+        self.frame[0] = int(frame)
+
     # ------------------------------------------------------------------ step
     def step(self, action: np.ndarray, active: np.ndarray | None = None,
              rngs: list[np.random.Generator] | None = None) -> StepResult:

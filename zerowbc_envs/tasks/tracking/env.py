@@ -120,7 +120,8 @@ class G1InteractiveTrackingEnv(gym.Env):
 
     ## Version History
     v0: initial release; clips' scenes put props into the physics (the empty-floor task is unchanged);
-    every info (reset included) has the same keys, ``motion_episode`` with its ``done`` flag.
+    every info (reset included) has the same keys, ``motion_episode`` with its ``done`` flag;
+    :meth:`replace_reference` swaps the tracked clip mid-episode (closed-loop replanning).
     """
 
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 50}
@@ -218,6 +219,15 @@ class G1InteractiveTrackingEnv(gym.Env):
     def set_sampling_weights(self, weights: np.ndarray) -> None:
         """Reset-sampling weights per clip (n_clips,) or per clip and start-time bin (n_clips, n_bins)."""
         self.core.set_sampling_weights(weights)
+
+    def replace_reference(self, clip, frame: int = 0) -> dict[str, np.ndarray]:
+        """Track ``clip`` (a MotionClip naming the same props) from its ``frame`` on, without resetting the
+        physics: for replanning mid-episode (:meth:`TrackingCore.replace_reference`). Returns the
+        observation of the current state against the new reference, for the next action."""
+        if self._needs_reset:
+            raise gym.error.ResetNeeded("the episode has ended (terminated or truncated); call reset() first")
+        self.core.replace_reference(clip, frame)
+        return self._single(self.core.observe(rngs=[self.np_random]))
 
     def reference_action(self) -> np.ndarray:
         """The reference-feedforward baseline's action: PD-track the next reference frame's joint angles."""

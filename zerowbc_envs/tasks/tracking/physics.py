@@ -82,6 +82,12 @@ class BatchedPhysics:
         mujoco.mj_step1(model, data)
         self._gather(env)
 
+    def refresh(self, env: int) -> None:
+        """Recompute position- and velocity-stage quantities after the caller edited environment ``env``'s
+        state in place (e.g. moved a prop's ``mocap_pos`` or free joint mid-episode)."""
+        mujoco.mj_step1(self.models[env], self.datas[env])
+        self._gather(env)
+
     def step(self, ctrl: np.ndarray, active: np.ndarray | None = None,
              after_chunk: Callable[[int, int], None] | None = None) -> None:
         """Advance the ``active`` environments (all when None) by one control step with controls ``ctrl`` (B, nu).
