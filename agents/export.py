@@ -41,7 +41,13 @@ def read_metadata(onnx_path: str | Path) -> dict[str, Any]:
     """The manifest embedded in an exported ONNX file (without its ``onnx_sha256``)."""
     import onnx
 
-    model = onnx.load(str(onnx_path), load_external_data=False)
+    path = Path(onnx_path)
+    if not path.is_file():
+        raise FileNotFoundError(f"no ONNX file at {path}")
+    try:
+        model = onnx.load(str(path), load_external_data=False)
+    except Exception as error:  # protobuf's decode errors have no common base worth naming
+        raise ValueError(f"{path} is not an ONNX model ({type(error).__name__})") from error
     for prop in model.metadata_props:
         if prop.key == METADATA_KEY:
             return json.loads(prop.value)
