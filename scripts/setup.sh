@@ -4,7 +4,7 @@
 #   bash scripts/setup.sh            # then: .venv/bin/zerowbc demo, .venv/bin/python -m pytest
 #
 # Installs torch==2.13.0 first (the CPU build pip finds on this machine; a bare `torch`
-# would pull a multi-GB CUDA build), then the package in editable mode with the rl, test,
+# would pull a multi-GB CUDA build), then the package in editable mode with the rl, rsl_rl, skrl, test,
 # generation and serve extras. Skips the installs when the imports below work and setup.cfg/pyproject.toml
 # are unchanged since the last successful run (their hash is kept in .venv/).
 # PYTHON=python3.12 bash scripts/setup.sh picks another interpreter for a new .venv.
@@ -32,7 +32,7 @@ have_hash="$(cat "$HASH_FILE" 2>/dev/null || true)"
 
 installed() {
     # Run outside the repo so that the source tree on sys.path cannot stand in for the installed package.
-    (cd / && "$VENV_PY" -c "import zerowbc_envs, torch, torchrl, stable_baselines3, numba, datasets, transformers, fastapi, sys
+    (cd / && "$VENV_PY" -c "import zerowbc_envs, torch, torchrl, stable_baselines3, rsl_rl, skrl, numba, datasets, transformers, fastapi, sys
 sys.exit(zerowbc_envs.__file__ != sys.argv[1])" "$ROOT/zerowbc_envs/__init__.py") >/dev/null 2>&1 \
         && [[ -x "$VENV/bin/zerowbc" ]]
 }
@@ -47,12 +47,12 @@ log "upgrading pip"
 "$VENV_PY" -m pip install --quiet --upgrade pip
 log "installing $TORCH_SPEC"
 "$VENV_PY" -m pip install --quiet "$TORCH_SPEC"
-log "installing zerowbc (editable, extras rl,test,generation,serve)"
+log "installing zerowbc (editable, extras rl,rsl_rl,skrl,test,generation,serve)"
 # torch stays pinned so that no dependency can swap in another build.
-"$VENV_PY" -m pip install --quiet -e ".[rl,test,generation,serve]" "$TORCH_SPEC"
+"$VENV_PY" -m pip install --quiet -e ".[rl,rsl_rl,skrl,test,generation,serve]" "$TORCH_SPEC"
 
 if ! installed; then
-    log "the installed environment does not import (zerowbc_envs, torch, torchrl, stable_baselines3, numba, datasets, transformers, fastapi)"
+    log "the installed environment does not import (zerowbc_envs, torch, torchrl, stable_baselines3, rsl_rl, skrl, numba, datasets, transformers, fastapi)"
     exit 1
 fi
 echo "$want_hash" > "$HASH_FILE"

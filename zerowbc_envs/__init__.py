@@ -16,6 +16,9 @@ from zerowbc_envs.tasks.tracking.config import TrackingEnvConfig  # noqa: E402
 __version__ = "0.1.0"
 
 TRACKING_ENV_ID = "ZeroWBC/G1InteractiveTracking-v0"
+# The same task with TrackingEnvConfig.for_training(): only-positive step rewards, domain randomization and
+# observation noise, what the project's trainer learns on (the plain id is the task as evaluated).
+TRAINING_ENV_ID = "ZeroWBC/G1InteractiveTracking-Train-v0"
 
 # No max_episode_steps: the env truncates itself at its config's episode_length_s (and at the clip's
 # end). A registered TimeLimit would cut longer episodes at the default's 500 steps, before the
@@ -26,5 +29,11 @@ if TRACKING_ENV_ID not in gym.registry:
         entry_point="zerowbc_envs.tasks.tracking.env:G1InteractiveTrackingEnv",
         vector_entry_point="zerowbc_envs.tasks.tracking.vector_env:G1InteractiveTrackingVectorEnv",
     )
+if TRAINING_ENV_ID not in gym.registry:
+    gym.register(
+        id=TRAINING_ENV_ID,
+        entry_point="zerowbc_envs.tasks.tracking.presets:training_env",
+        vector_entry_point="zerowbc_envs.tasks.tracking.presets:training_vector_env",
+    )
 
-__all__ = ["TRACKING_ENV_ID", "TrackingEnvConfig"]
+__all__ = ["TRACKING_ENV_ID", "TRAINING_ENV_ID", "TrackingEnvConfig"]

@@ -183,3 +183,73 @@ def test_native_vector_infos_keep_their_keys(clips):
         np.testing.assert_array_equal(info["motion_episode"]["done"], done)
         ends += int(done.sum())
     assert ends >= 3 and len(env.drain_episodes()["clip"]) == ends
+
+
+NOISE_ONLY = dataclasses.replace(TrackingEnvConfig(), observation_noise=ObservationNoiseConfig(enabled=True))
+
+
+@pytest.mark.parametrize("n_reset", [1, 2, 5], ids=["few_rows", "quarter", "most_rows"])
+def test_partial_reset_keeps_the_noisy_observation_of_the_other_rows(clips, n_reset):
+    # Issue 18: from a quarter of the rows on, the core recomputes every row and draws noise only for the
+    # reset ones, so the others came back noise-free (up to 0.5 away from what step returned).
+    env = G1InteractiveTrackingVectorEnv(8, NOISE_ONLY, motions=clips)
+    env.reset(seed=0)
+    for _ in range(3):
+        last, *_ = env.step(env.reference_action())
+    last = {key: value.copy() for key, value in last.items()}
+    mask = np.zeros(8, dtype=bool)
+    mask[np.arange(n_reset) * 3 % 8] = True
+    obs, _ = env.reset(options={"reset_mask": mask})
+    for key in ("policy", "critic"):
+        np.testing.assert_array_equal(obs[key][~mask], last[key][~mask])
+    clean = env.core._run_kernel(np.zeros(8, dtype=bool))[0][:, env.core.output_layout["policy"]]
+    assert np.all(np.abs(obs["policy"][mask] - clean[mask]).max(axis=1) > 0)  # the reset rows got fresh noise
+    again, _ = env.reset(options={"reset_mask": np.roll(mask, 1)})  # a second partial reset keeps them too
+    keep = ~np.roll(mask, 1)
+    np.testing.assert_array_equal(again["policy"][keep], obs["policy"][keep])
+
+
+def test_partial_reset_returns_what_step_returned_even_if_edited_in_place(clips):
+    env = G1InteractiveTrackingVectorEnv(4, NOISE_ONLY, motions=clips)
+    env.reset(seed=0)
+    obs, *_ = env.step(env.reference_action())
+    expected = obs["policy"].copy()
+    obs["policy"] *= 0.0  # e.g. a normalizer working in place
+    again, _ = env.reset(options={"reset_mask": np.array([True, False, False, False])})
+    np.testing.assert_array_equal(again["policy"][1:], expected[1:])
+
+
+def test_call_get_attr_set_attr_follow_gymnasium(clips):
+    # Gymnasium 1.x: call/get_attr return a tuple with one entry per sub-env; set_attr takes one value for all
+    # or a list/tuple of num_envs values. The native env answers as a SyncVectorEnv of the same envs does.
+    n = 3
+    native = G1InteractiveTrackingVectorEnv(n, TrackingEnvConfig(), motions=clips)
+    sync = gym.make_vec(zerowbc_envs.TRACKING_ENV_ID, num_envs=n, vectorization_mode="sync", motions=clips)
+    native.reset(seed=4)
+    sync.reset(seed=4)
+    for name in ("clip_names", "render_mode"):
+        ours, theirs = native.get_attr(name), sync.get_attr(name)
+        assert isinstance(ours, tuple) and len(ours) == n and ours == theirs
+    ours, theirs = native.call("reference_action"), sync.call("reference_action")
+    assert len(ours) == n and all(a.shape == (29,) for a in ours)
+    for a, b in zip(ours, theirs):
+        np.testing.assert_allclose(a, b, atol=1e-6)
+    assert native.get_attr("reference_action")[0].shape == (29,)  # get_attr is call(name): methods are called
+    # A method of the batch runs once and reaches the env, as set_sampling_weights does directly.
+    assert native.call("set_sampling_weights", np.array([0.0, 1.0])) == (None,) * n
+    native.reset()
+    assert native.core.clip.tolist() == [1] * n
+    native.set_attr("render_fps_hint", 25)
+    assert native.get_attr("render_fps_hint") == (25,) * n
+    native.set_attr("render_fps_hint", [np.array([1.0]), np.array([1.0]), np.array([1.0])])
+    np.testing.assert_array_equal(native.get_attr("render_fps_hint")[2], [1.0])
+    with pytest.raises(ValueError, match="one batched object"):
+        native.set_attr("render_fps_hint", [1, 2, 3])
+    with pytest.raises(ValueError, match="length equal to the number of environments"):
+        native.set_attr("render_fps_hint", [1, 1])
+    with pytest.raises(ValueError, match="length equal to the number of environments"):
+        sync.set_attr("render_fps_hint", [1, 1])
+    with pytest.raises(AttributeError, match="no_such_method"):
+        native.call("no_such_method")
+    native.close()
+    sync.close()

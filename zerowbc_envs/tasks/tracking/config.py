@@ -11,6 +11,7 @@ import dataclasses
 import math
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field
+from typing import Any
 
 
 @dataclass(frozen=True)
@@ -314,6 +315,24 @@ class TrackingEnvConfig:
             raise ValueError(f"action_clip must be a positive number or None, got {self.action_clip}")
         if not math.isfinite(self.episode_length_s):
             raise ValueError(f"episode_length_s must be finite, got {self.episode_length_s}")
+
+    @classmethod
+    def for_training(cls, **changes: Any) -> TrackingEnvConfig:
+        """The env the project's trainer learns on (``agents.torchrl.train.TrainConfig``'s defaults).
+
+        The defaults are the paper's task as it is evaluated. With them a fresh Gaussian policy
+        (std 1) earns a negative reward per step (the action-rate penalty outweighs the tracking
+        terms), so ending the episode early pays and PPO first learns to fall. This preset clips
+        each step's total at 0 (``rewards.clip_negative``, legged_gym's "only positive rewards"),
+        and turns on domain randomization and observation noise, as the shipped tracker was
+        trained. ``changes`` replace top-level fields, e.g. ``for_training(motions="clips/")``.
+        """
+        preset = cls(
+            rewards=RewardConfig(clip_negative=True),
+            domain_randomization=DomainRandomizationConfig(enabled=True),
+            observation_noise=ObservationNoiseConfig(enabled=True),
+        )
+        return dataclasses.replace(preset, **changes)
 
     @property
     def physics_dt(self) -> float:

@@ -9,6 +9,8 @@ sub-environments itself with ``reset(options={"reset_mask": mask})``. Sub-enviro
 seeded with ``seed + i`` produces the same transitions as a single environment seeded so.
 Every info, the reset's included, has the same keys (so that infos stack from step to step);
 ``info["_motion_episode"]`` and ``info["motion_episode"]["done"]`` mark the episodes that ended.
+Gymnasium's ``call``, ``get_attr`` and ``set_attr`` address the sub-environments, which are one
+batched object here: a method runs once, for all of them.
 """
 
 from __future__ import annotations
@@ -38,6 +40,22 @@ def _masked(values: dict[str, np.ndarray], mask: np.ndarray) -> dict[str, np.nda
         out[name] = value
         out[f"_{name}"] = mask
     return out
+
+
+# Methods whose batched result already holds one entry per sub-environment (``call`` splits them).
+_PER_ENV_RESULTS = frozenset({"render", "reference_action"})
+
+
+def _same(a: Any, b: Any) -> bool:
+    """Whether two per-environment values given to ``set_attr`` are one value (arrays compared by content)."""
+    if a is b:
+        return True
+    if isinstance(a, np.ndarray) or isinstance(b, np.ndarray):
+        return bool(np.array_equal(a, b))
+    try:
+        return bool(a == b)
+    except (TypeError, ValueError):  # values without a truth-valued equality count as different
+        return False
 
 
 class G1InteractiveTrackingVectorEnv(VectorEnv):
@@ -75,8 +93,15 @@ class G1InteractiveTrackingVectorEnv(VectorEnv):
         self._term_sums = np.zeros(len(KERNEL_TERMS))
         self._term_steps = 0
         self._renderer: OffscreenRenderer | None = None
+        # A copy of the observation last returned: rows that a partial reset leaves alone return it again.
+        self._last_obs: dict[str, np.ndarray] | None = None
 
     def reset(self, *, seed: int | list[int | None] | None = None, options: dict | None = None):
+        """Reset every sub-environment, or those of ``options["reset_mask"]`` (num_envs,) bool.
+
+        After a partial reset the rows outside the mask are exactly the observation they last
+        returned (observation noise included), their random streams untouched.
+        """
         if seed is not None:
             seeds = [seed + i for i in range(self.num_envs)] if isinstance(seed, int) else list(seed)
             if len(seeds) != self.num_envs:
@@ -89,7 +114,17 @@ class G1InteractiveTrackingVectorEnv(VectorEnv):
         self.core.reset_envs(env_ids, self._rngs)
         self._autoreset[env_ids] = False
         obs = self.core.observe(rngs=self._rngs, env_ids=env_ids)
+        keep = ~mask
+        if self._last_obs is not None and keep.any():
+            # The core recomputes every row when many reset, and draws noise only for the reset ones.
+            for key, value in obs.items():
+                value[keep] = self._last_obs[key][keep]
+        self._remember(obs)
         return obs, self._reset_info(mask)
+
+    def _remember(self, obs: dict[str, np.ndarray]) -> None:
+        # A copy, so that a caller editing the returned arrays in place does not change what comes back.
+        self._last_obs = {key: value.copy() for key, value in obs.items()}
 
     def step(self, actions):
         core = self.core
@@ -108,6 +143,7 @@ class G1InteractiveTrackingVectorEnv(VectorEnv):
             info.update(self._position_info(resetting))
         if self.autoreset_mode == AutoresetMode.NEXT_STEP:
             self._autoreset = terminated | truncated
+        self._remember(result.observation)
         return result.observation, reward, terminated, truncated, info
 
     def _position_info(self, mask: np.ndarray) -> dict[str, Any]:
@@ -168,6 +204,24 @@ class G1InteractiveTrackingVectorEnv(VectorEnv):
         """Reset-sampling weights per clip (n_clips,) or per clip and start bin (n_clips, n_bins)."""
         self.core.set_sampling_weights(weights)
 
+    @property
+    def episode_steps(self) -> np.ndarray:
+        """(num_envs,) int64 control steps of the running episodes (a copy); the time limit truncates at
+        ``config.max_episode_steps``."""
+        return self.core.step_count.copy()
+
+    def set_episode_steps(self, steps: np.ndarray) -> None:
+        """Move the running episodes' step counters, e.g. to spread the first time-outs of a batch over the
+        episode length (rsl_rl's ``init_at_random_ep_len``). ``motion_episode["length"]`` counts from them."""
+        steps = np.asarray(steps)
+        limit = self.config.max_episode_steps
+        if steps.shape != (self.num_envs,) or not np.issubdtype(steps.dtype, np.integer):
+            raise ValueError(f"episode steps must be ({self.num_envs},) integers, got {steps.dtype} {steps.shape}")
+        if steps.min() < 0 or steps.max() >= limit:
+            raise ValueError(f"episode steps must lie in [0, {limit}) (max_episode_steps), got "
+                             f"{steps.min()}..{steps.max()}")
+        self.core.step_count[:] = steps
+
     def reference_action(self) -> np.ndarray:
         """(num_envs, 29) reference-feedforward baseline actions (PD-track the next reference frame)."""
         return self.core.feedforward_action().astype(np.float32)
@@ -175,6 +229,43 @@ class G1InteractiveTrackingVectorEnv(VectorEnv):
     @property
     def clip_names(self) -> tuple[str, ...]:
         return self.core.bank.names
+
+    # ------------------------------------------------------------------ Gymnasium's sub-environment API
+    def call(self, name: str, *args: Any, **kwargs: Any) -> tuple[Any, ...]:
+        """``VectorEnv.call`` (Gymnasium 1.x): one result per sub-environment, as a tuple.
+
+        The sub-environments are one batched object: a method runs once, on the batch (as
+        ``call("set_sampling_weights", w)`` reaches :meth:`set_sampling_weights`), and its result is
+        repeated for every sub-environment; a value that is not callable is returned so. Only the
+        methods whose batched result is already one entry per sub-environment (``render``,
+        ``reference_action``) are split into those entries, as a Sync/AsyncVectorEnv returns them.
+        """
+        value = getattr(self, name)  # AttributeError names the attribute, as for a single env
+        result = value(*args, **kwargs) if callable(value) else value
+        if name in _PER_ENV_RESULTS and result is not None:
+            return tuple(result)
+        return tuple(result for _ in range(self.num_envs))
+
+    def get_attr(self, name: str) -> tuple[Any, ...]:
+        """``VectorEnv.get_attr``: the attribute of every sub-environment (as Gymnasium, ``call(name)``)."""
+        return self.call(name)
+
+    def set_attr(self, name: str, values: list[Any] | tuple[Any, ...] | Any) -> None:
+        """``VectorEnv.set_attr``: a list or tuple gives one value per sub-environment, anything else one for all.
+
+        The batched env holds one value for all its sub-environments, so per-environment values must
+        all be the same; different ones raise ``ValueError`` instead of being silently merged.
+        """
+        if not isinstance(values, (list, tuple)):
+            values = [values] * self.num_envs
+        if len(values) != self.num_envs:
+            raise ValueError("Values must be a list or tuple with length equal to the number of environments. "
+                             f"Got `{len(values)}` values for {self.num_envs} environments.")
+        first = values[0]
+        if not all(_same(value, first) for value in values[1:]):
+            raise ValueError(f"set_attr({name!r}): the native vector env is one batched object and holds one value "
+                             f"for all {self.num_envs} sub-environments; got different values per sub-environment")
+        setattr(self, name, first)
 
     def render(self) -> tuple[np.ndarray, ...] | None:
         """One RGB frame per sub-environment (Gymnasium's vector convention), with target markers."""
