@@ -173,6 +173,11 @@ def test_ema_update_moves_a_used_code_toward_its_assigned_mean():
     assert (q.codebook[k] - target).norm() < (before - target).norm()
 
 
+# 400 steps passed on one CPU (Intel) and reached only 0.35x on another (AMD): kernel rounding takes the
+# runs apart); 800 reach 0.20x on the second, well inside the bound.
+OVERFIT_STEPS = 800
+
+
 def test_overfits_one_procedural_motion(wave):
     model = tiny_model(motions=[wave]).train()
     t = (wave.num_frames // 4) * 4
@@ -180,7 +185,7 @@ def test_overfits_one_procedural_motion(wave):
     opt = torch.optim.Adam(model.parameters(), lr=4e-3)
     with torch.no_grad():
         initial = float((model(x)["recon"] - x).abs().mean())
-    for _ in range(400):
+    for _ in range(OVERFIT_STEPS):
         terms, _ = model.compute_loss(x)
         opt.zero_grad()
         terms["total"].backward()
@@ -190,7 +195,7 @@ def test_overfits_one_procedural_motion(wave):
     ref = model.normalize(torch.as_tensor(motion_to_features(wave)))
     final = float((rec - ref).abs().mean())
     mean_baseline = float(ref.abs().mean())  # the error of always predicting the mean pose
-    print(f"normalized L1: initial {initial:.4f}, mean-pose {mean_baseline:.4f}, after 400 steps {final:.4f}")
+    print(f"normalized L1: initial {initial:.4f}, mean-pose {mean_baseline:.4f}, after {OVERFIT_STEPS} steps {final:.4f}")
     assert final < 0.3 * initial and final < 0.4 * mean_baseline, (initial, mean_baseline, final)
 
 
