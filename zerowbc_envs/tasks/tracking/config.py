@@ -275,6 +275,9 @@ class SceneConfig:
         object.__setattr__(self, "allowed_contacts", tuple((k, tuple(v)) for k, v in allowed.items()))
 
 
+INFO_FORMATS = ("nested", "flat")
+
+
 @dataclass(frozen=True)
 class TrackingEnvConfig:
     """Everything that defines the task. Build variants with dataclasses.replace."""
@@ -296,8 +299,13 @@ class TrackingEnvConfig:
     render_camera: str = "tracking"  # "tracking" (follows the robot) or "chest_camera" (egocentric)
     render_size: tuple[int, int] = (480, 640)  # height, width
     num_threads: int | None = None  # physics threads of the vector env; None = one per core
+    # "nested": info["reward_terms"]["foot_pos"], ...; "flat": info["reward_terms.foot_pos"], numbers only
+    # (no clip name, no termination name), the layout TorchRL's GymEnv info reader takes.
+    info_format: str = "nested"
 
     def __post_init__(self) -> None:
+        if self.info_format not in INFO_FORMATS:
+            raise ValueError(f"info_format must be one of {INFO_FORMATS}, got {self.info_format!r}")
         if self.decimation < 1:
             raise ValueError(f"decimation must be >= 1, got {self.decimation}")
         if self.episode_length_s <= 0:

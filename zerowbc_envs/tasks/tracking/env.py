@@ -59,6 +59,18 @@ def step_info(core: TrackingCore, result: StepResult, env: int) -> dict[str, Any
     }
 
 
+def flatten_info(info: dict[str, Any], prefix: str = "") -> dict[str, Any]:
+    """``info`` with nested dicts joined into dotted keys and text values left out (the ``flat`` format)."""
+    out: dict[str, Any] = {}
+    for key, value in info.items():
+        name = f"{prefix}{key}"
+        if isinstance(value, dict):
+            out.update(flatten_info(value, f"{name}."))
+        elif not isinstance(value, str):
+            out[name] = value
+    return out
+
+
 def reset_info(core: TrackingCore, env: int) -> dict[str, Any]:
     """The info of a reset: the keys and types of a step's info, so that vectorized infos stack from step
     to step (TorchRL, and next-step autoreset, which returns this on the reset step), with no step's values:
@@ -148,7 +160,7 @@ class G1InteractiveTrackingEnv(gym.Env):
         core.reset_envs(np.array([0]), [self.np_random], start)
         self._needs_reset = False
         obs = core.observe(rngs=[self.np_random])
-        return self._single(obs), reset_info(core, 0)
+        return self._single(obs), self._format(reset_info(core, 0))
 
     def step(self, action):
         if self._needs_reset:
@@ -161,7 +173,10 @@ class G1InteractiveTrackingEnv(gym.Env):
             self._needs_reset = True
         if self.render_mode == "human":
             self.render()
-        return self._single(result.observation), float(result.reward[0]), terminated, truncated, info
+        return self._single(result.observation), float(result.reward[0]), terminated, truncated, self._format(info)
+
+    def _format(self, info: dict[str, Any]) -> dict[str, Any]:
+        return flatten_info(info) if self.config.info_format == "flat" else info
 
     def render(self):
         if self.render_mode is None:
