@@ -17,8 +17,6 @@ Checkpoints are rsl_rl's ``model_<iteration>.pt`` in the output folder, with its
 
 from __future__ import annotations
 
-import argparse
-import dataclasses
 import logging
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -27,6 +25,7 @@ from typing import Any
 import torch
 from rsl_rl.runners import OnPolicyRunner
 
+from agents.peer_config import MODEL, REFERENCE, parse_peer_args
 from agents.rsl_rl.vec_env import RslRlVecEnv
 from agents.same_step import CurriculumHook
 from zerowbc_envs import TRAINING_ENV_ID
@@ -39,27 +38,27 @@ logger = logging.getLogger(__name__)
 class RslRlConfig:
     """Runner and PPO settings; names and defaults follow ``agents.torchrl.train.TrainConfig``."""
 
-    num_envs: int = 64
-    steps_per_env: int = 24  # rollout length per iteration (rsl_rl's num_steps_per_env)
+    num_envs: int = REFERENCE.num_envs
+    steps_per_env: int = REFERENCE.steps_per_env  # rollout length per iteration (rsl_rl's num_steps_per_env)
     iterations: int = 1000
-    epochs: int = 5
-    minibatches: int = 4
-    learning_rate: float = 1e-3
-    kl_target: float = 0.01  # rsl_rl's "adaptive" schedule: lr x1.5 / 1.5 outside [target/2, 2 target]
-    gamma: float = 0.99
-    lam: float = 0.95
-    clip: float = 0.2
-    entropy: float = 0.005
-    value_coef: float = 1.0
-    max_grad_norm: float = 1.0
-    actor_hidden: tuple[int, ...] = (512, 256, 128)
-    critic_hidden: tuple[int, ...] = (512, 256, 128)
-    init_std: float = 1.0
+    epochs: int = REFERENCE.epochs
+    minibatches: int = REFERENCE.minibatches
+    learning_rate: float = REFERENCE.learning_rate
+    kl_target: float = REFERENCE.kl_target  # rsl_rl's "adaptive" schedule: lr x1.5 / 1.5 outside [target/2, 2 target]
+    gamma: float = REFERENCE.gamma
+    lam: float = REFERENCE.lam
+    clip: float = REFERENCE.clip
+    entropy: float = REFERENCE.entropy
+    value_coef: float = REFERENCE.value_coef
+    max_grad_norm: float = REFERENCE.max_grad_norm
+    actor_hidden: tuple[int, ...] = MODEL.actor_hidden
+    critic_hidden: tuple[int, ...] = MODEL.critic_hidden
+    init_std: float = MODEL.init_std
     init_at_random_ep_len: bool = True  # spread the first time-outs, so the batch does not reset in lockstep
     curriculum: bool = True  # feed the adaptive sampler (False: uniform starts, the w/o A.S. ablation)
     save_interval: int = 50  # iterations between checkpoints
     out_dir: str | None = "runs/rsl_rl"  # None: no logs, no checkpoints
-    seed: int = 0
+    seed: int = REFERENCE.seed
     device: str = "cpu"
 
     def __post_init__(self) -> None:
@@ -117,21 +116,7 @@ def train(config: RslRlConfig, env_config: TrackingEnvConfig | None = None, **en
 
 
 def parse_args(argv: Sequence[str] | None = None) -> RslRlConfig:
-    defaults = RslRlConfig()
-    parser = argparse.ArgumentParser(prog="python -m agents.rsl_rl.train", description=__doc__.split("\n")[0])
-    parser.add_argument("--iterations", type=int, default=defaults.iterations)
-    parser.add_argument("--num-envs", type=int, default=defaults.num_envs)
-    parser.add_argument("--steps-per-env", type=int, default=defaults.steps_per_env)
-    parser.add_argument("--out", dest="out_dir", default=defaults.out_dir)
-    parser.add_argument("--seed", type=int, default=defaults.seed)
-    parser.add_argument("--no-curriculum", dest="curriculum", action="store_false", default=defaults.curriculum)
-    parser.add_argument("--device", default=defaults.device)
-    values = vars(parser.parse_args(argv))
-    try:
-        return dataclasses.replace(defaults, **values)
-    except ValueError as error:
-        parser.error(str(error))
-        raise  # unreachable: parser.error exits
+    return parse_peer_args(RslRlConfig(), "python -m agents.rsl_rl.train", __doc__.split("\n")[0], "iterations", argv)
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -13,8 +13,6 @@ the adaptive curriculum is fed once per rollout::
 
 from __future__ import annotations
 
-import argparse
-import dataclasses
 import logging
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -30,6 +28,7 @@ from skrl.resources.schedulers.torch import KLAdaptiveLR
 from skrl.trainers.torch import SequentialTrainer
 from torch import nn
 
+from agents.peer_config import MODEL, REFERENCE, parse_peer_args
 from agents.same_step import CurriculumHook
 from agents.skrl.vec_env import SkrlVecEnv
 from zerowbc_envs import TRAINING_ENV_ID
@@ -78,26 +77,26 @@ class Value(DeterministicMixin, Model):
 class SkrlConfig:
     """Run and PPO settings; names and defaults follow ``agents.torchrl.train.TrainConfig``."""
 
-    num_envs: int = 64
-    steps_per_env: int = 24  # rollout length per update (skrl's rollouts)
+    num_envs: int = REFERENCE.num_envs
+    steps_per_env: int = REFERENCE.steps_per_env  # rollout length per update (skrl's rollouts)
     timesteps: int = 24_000  # env steps per sub-env (skrl's trainer timesteps): 1000 updates
-    epochs: int = 5
-    minibatches: int = 4
-    learning_rate: float = 1e-3
-    kl_target: float = 0.01
-    lr_bounds: tuple[float, float] = (1e-5, 1e-2)
-    gamma: float = 0.99
-    lam: float = 0.95
-    clip: float = 0.2
-    entropy: float = 0.005
-    value_coef: float = 1.0
-    max_grad_norm: float = 1.0
-    actor_hidden: tuple[int, ...] = (512, 256, 128)
-    critic_hidden: tuple[int, ...] = (512, 256, 128)
-    init_std: float = 1.0
+    epochs: int = REFERENCE.epochs
+    minibatches: int = REFERENCE.minibatches
+    learning_rate: float = REFERENCE.learning_rate
+    kl_target: float = REFERENCE.kl_target
+    lr_bounds: tuple[float, float] = REFERENCE.lr_bounds
+    gamma: float = REFERENCE.gamma
+    lam: float = REFERENCE.lam
+    clip: float = REFERENCE.clip
+    entropy: float = REFERENCE.entropy
+    value_coef: float = REFERENCE.value_coef
+    max_grad_norm: float = REFERENCE.max_grad_norm
+    actor_hidden: tuple[int, ...] = MODEL.actor_hidden
+    critic_hidden: tuple[int, ...] = MODEL.critic_hidden
+    init_std: float = MODEL.init_std
     curriculum: bool = True
     out_dir: str | None = "runs/skrl"  # None: no TensorBoard and no checkpoints
-    seed: int = 0
+    seed: int = REFERENCE.seed
     device: str = "cpu"
 
     def __post_init__(self) -> None:
@@ -164,21 +163,7 @@ def train(config: SkrlConfig, env_config: TrackingEnvConfig | None = None,
 
 
 def parse_args(argv: Sequence[str] | None = None) -> SkrlConfig:
-    defaults = SkrlConfig()
-    parser = argparse.ArgumentParser(prog="python -m agents.skrl.train", description=__doc__.split("\n")[0])
-    parser.add_argument("--timesteps", type=int, default=defaults.timesteps)
-    parser.add_argument("--num-envs", type=int, default=defaults.num_envs)
-    parser.add_argument("--steps-per-env", type=int, default=defaults.steps_per_env)
-    parser.add_argument("--out", dest="out_dir", default=defaults.out_dir)
-    parser.add_argument("--seed", type=int, default=defaults.seed)
-    parser.add_argument("--no-curriculum", dest="curriculum", action="store_false", default=defaults.curriculum)
-    parser.add_argument("--device", default=defaults.device)
-    values = vars(parser.parse_args(argv))
-    try:
-        return dataclasses.replace(defaults, **values)
-    except ValueError as error:
-        parser.error(str(error))
-        raise  # unreachable: parser.error exits
+    return parse_peer_args(SkrlConfig(), "python -m agents.skrl.train", __doc__.split("\n")[0], "timesteps", argv)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
