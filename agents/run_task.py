@@ -36,6 +36,7 @@ MAX_IMAGE_BYTES = 32 * 2**20
 
 
 def add_parser(commands) -> None:
+    from generation.pipeline.closed_loop import add_replanning_arguments
     from generation.pipeline.trial import MODALITIES
     from zerowbc_envs.tasks.interaction.success import TASK_IDS
 
@@ -56,11 +57,7 @@ def add_parser(commands) -> None:
     run.add_argument("--instruction", help="the instruction for --image")
     run.add_argument("--closed-loop", dest="closed_loop", action="store_true",
                      help="replan from the robot's current view every --replan-every s (beyond the paper)")
-    run.add_argument("--replan-every", dest="replan_every", type=float, default=1.0, help="closed loop: s between views")
-    run.add_argument("--horizon", type=int, help="closed loop: tokens per plan (default: the fewest covering the "
-                                                 "interval until the next plan, 8 at 1 s)")
-    run.add_argument("--latency-s", dest="latency_s", type=float, default=0.0,
-                     help="closed loop: simulated delay from a view to its plan's use (the real system's ~0.4 s)")
+    add_replanning_arguments(run)
     run.add_argument("--duration-s", dest="duration_s", type=float, default=15.0,
                      help="closed loop: no new view after this many simulated s")
     run.add_argument("--dynamic", action="store_true", help="move the task's prop 0.5-1.0 m sideways at 1 s")

@@ -383,6 +383,8 @@ def write_csv(records: list[dict], path: Path) -> None:
 
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
+    from generation.pipeline.closed_loop import add_replanning_arguments
+
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--trials", type=int, help="trials per task (default 50; --quick: 2)")
     parser.add_argument("--tasks", nargs="+", default=list(TASK_IDS), choices=TASK_IDS)
@@ -397,11 +399,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
                         help="2 trials per task, 8-token motions, 0.5 s hold (closed loop: 2 s of replanning)")
     parser.add_argument("--closed-loop", dest="closed_loop", action="store_true",
                         help="add the closed-loop and dynamic-prop conditions")
-    parser.add_argument("--replan-every", dest="replan_every", type=float, default=1.0, help="closed loop: s between views")
-    parser.add_argument("--horizon", type=int, help="closed loop: tokens per plan (default: the fewest that cover "
-                                                    "the interval until the next plan)")
-    parser.add_argument("--latency-s", dest="latency_s", type=float, default=0.0,
-                        help="closed loop: simulated delay from a view to its plan's use (the real system's ~0.4 s)")
+    add_replanning_arguments(parser)
     parser.add_argument("--closed-duration-s", dest="closed_duration_s", type=float,
                         help="closed loop: no view after this many simulated s (default 15; --quick: 2)")
     args = parser.parse_args(argv)

@@ -75,6 +75,16 @@ def fewest_tokens(seconds: float) -> int:
     return math.ceil((seconds * MOTION_FPS + 1) / FRAMES_PER_TOKEN - _EPS)
 
 
+
+def add_replanning_arguments(parser) -> None:
+    """The closed loop's settings on a command line (``zerowbc run``, ``benchmarks/tasks.py``)."""
+    parser.add_argument("--replan-every", dest="replan_every", type=float, default=1.0,
+                        help="closed loop: s between views")
+    parser.add_argument("--horizon", type=int, help="closed loop: tokens per plan (default: the fewest that cover "
+                                                    "the interval until the next plan, 8 at 1 s)")
+    parser.add_argument("--latency-s", dest="latency_s", type=float, default=0.0,
+                        help="closed loop: simulated delay from a view to its plan's use (the real system's ~0.4 s)")
+
 @dataclass(frozen=True)
 class ClosedLoopConfig:
     """Settings of closed-loop replanning (see the module docstring).
