@@ -33,9 +33,6 @@ from agents.torchrl.models import Actor, ActorLayout, Critic, ModelConfig
 from zerowbc_envs.curriculum.sampler import CurriculumConfig, CurriculumSampler
 from zerowbc_envs.tasks.tracking.config import (
     MAX_RESET_NOISE_SCALE,
-    DomainRandomizationConfig,
-    ObservationNoiseConfig,
-    ResetNoiseConfig,
     TrackingEnvConfig,
     ablation,
 )
@@ -63,6 +60,7 @@ class TrainingInterrupted(Exception):
 # What a checkpoint saved before a field existed was trained with, where that differs from the field's
 # default: rewards were not clipped before ``clip_negative_rewards`` (commit 89622ef) was added.
 PRE_FIELD_VALUES: dict[str, object] = {"clip_negative_rewards": False}
+_TRAINING_ENV = TrackingEnvConfig.for_training()
 
 
 def saved_setting(saved: dict, name: str):
@@ -93,12 +91,12 @@ class TrainConfig:
     entropy: float = 0.005
     value_coef: float = 1.0
     max_grad_norm: float = 1.0
-    # Only-positive step rewards (legged_gym's remedy for learning to fall early; RewardConfig.clip_negative).
-    # The paper does not clip; on here because the terminations make a negative return a reason to fall, and
-    # the shipped tracker was trained so. Runs saved before this field existed trained without it.
-    clip_negative_rewards: bool = True
-    domain_randomization: bool = True
-    observation_noise: bool = True
+    # The env's training preset (TrackingEnvConfig.for_training) is the one place these defaults are set;
+    # the fields record a run's choice. Only-positive step rewards are legged_gym's remedy for learning to
+    # fall early; the paper does not clip. Runs saved before the field existed trained without it.
+    clip_negative_rewards: bool = _TRAINING_ENV.rewards.clip_negative
+    domain_randomization: bool = _TRAINING_ENV.domain_randomization.enabled
+    observation_noise: bool = _TRAINING_ENV.observation_noise.enabled
     reset_noise_scale: float = 1.0  # multiplies the reference-state-initialization noise (ResetNoiseConfig)
     checkpoint_every: int = 25
     # Warm start: a new run (iteration 0, fresh curriculum) from another run's checkpoint, e.g. on a
@@ -161,15 +159,16 @@ class TrainConfig:
         return cls(**values)
 
     def env_config(self) -> TrackingEnvConfig:
-        base = TrackingEnvConfig(
+        """``TrackingEnvConfig.for_training()`` with this run's choices, then the variant's changes."""
+        base = TrackingEnvConfig.for_training(
             motions=self.motions, strict_motions=self.strict_motions,
-            domain_randomization=DomainRandomizationConfig(enabled=self.domain_randomization),
-            observation_noise=ObservationNoiseConfig(enabled=self.observation_noise),
-            reset_noise=ResetNoiseConfig(scale=self.reset_noise_scale),
+            domain_randomization=dataclasses.replace(_TRAINING_ENV.domain_randomization,
+                                                     enabled=self.domain_randomization),
+            observation_noise=dataclasses.replace(_TRAINING_ENV.observation_noise, enabled=self.observation_noise),
+            reset_noise=dataclasses.replace(_TRAINING_ENV.reset_noise, scale=self.reset_noise_scale),
+            rewards=dataclasses.replace(_TRAINING_ENV.rewards, clip_negative=self.clip_negative_rewards),
         )
-        config = ablation(self.variant, base)
-        return dataclasses.replace(config, rewards=dataclasses.replace(config.rewards,
-                                                                       clip_negative=self.clip_negative_rewards))
+        return ablation(self.variant, base)
 
     def model_config(self) -> ModelConfig:
         if self.variant == "wo_fc":
@@ -248,7 +247,10 @@ class Trainer:
         self.loss = ClipPPOLoss(self.actor, self.critic, clip_epsilon=config.clip, entropy_coeff=config.entropy,
                                 critic_coeff=config.value_coef, loss_critic_type="l2", normalize_advantage=True)
         self.gae = GAE(gamma=config.gamma, lmbda=config.lam, value_network=self.critic, average_gae=False)
-        self.optimizer = torch.optim.Adam(self.loss.parameters(), lr=config.learning_rate)
+        # Fused: one kernel for all 1.26 M parameters, 2.6 ms a step against 7.4 for the default on this CPU.
+        self.optimizer = torch.optim.Adam(self.loss.parameters(), lr=config.learning_rate, fused=True)
+        self._actor_outputs: list[tuple[torch.Tensor, torch.Tensor]] = []
+        self.actor_net.register_forward_hook(self._keep_actor_outputs)
         self.learning_rate = config.learning_rate
         curriculum = CurriculumConfig() if config.variant != "wo_as" else CurriculumConfig(adaptive=None)
         self.sampler = CurriculumSampler.from_clips(self.native.core.clips, curriculum)
@@ -399,6 +401,10 @@ class Trainer:
                 bar.close()
         return self.history
 
+    def _keep_actor_outputs(self, module, inputs, outputs) -> None:
+        if torch.is_grad_enabled():  # the loss's forward, not collection
+            self._actor_outputs[:] = [tuple(t.detach() for t in outputs)]
+
     def _update(self, batch) -> dict:
         cfg = self.config
         with torch.no_grad():
@@ -410,9 +416,10 @@ class Trainer:
             order = torch.randperm(flat.shape[0])
             for i in range(cfg.minibatches):
                 minibatch = flat[order[i * size:(i + 1) * size]]
-                with torch.no_grad():  # rsl_rl's analytic KL between the behaviour and current Gaussians
-                    kl = gaussian_kl(minibatch["loc"], minibatch["scale"], *self.actor_net(minibatch["policy"]))
                 out = self.loss(minibatch)
+                # rsl_rl's analytic KL between the behaviour Gaussians and those of the loss's own forward
+                # (before this step): read from that forward, not a second one (a seventh of the update).
+                kl = gaussian_kl(minibatch["loc"], minibatch["scale"], *self._actor_outputs.pop())
                 loss = out["loss_objective"] + out["loss_critic"] + out["loss_entropy"]
                 self.optimizer.zero_grad()
                 loss.backward()

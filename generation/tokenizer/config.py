@@ -53,6 +53,7 @@ class TokenizerConfig:
     activation: str = "relu"
     ema_decay: float = 0.99
     reset_threshold: float = 1.0  # codes whose EMA usage (assignments per batch) falls below are re-drawn
+    dead_after_steps: int = 0  # > 0: re-draw codes unused for this many steps instead (quantizer.py)
     std_floor: float = 1e-2  # normalizer std floor, in feature units (rad, m)
     fps: float = 30.0  # the frame rate the tokenizer expects; encode() refuses others
     loss: LossWeights = field(default_factory=LossWeights)
@@ -72,6 +73,9 @@ class TokenizerConfig:
             raise ValueError(f"TokenizerConfig.activation must be 'relu', got {self.activation!r}")
         if not 0.0 < self.ema_decay < 1.0:
             raise ValueError(f"TokenizerConfig.ema_decay must be in (0, 1), got {self.ema_decay}")
+        if not isinstance(self.dead_after_steps, int) or isinstance(self.dead_after_steps, bool) \
+                or self.dead_after_steps < 0:
+            raise ValueError(f"TokenizerConfig.dead_after_steps must be an integer >= 0, got {self.dead_after_steps!r}")
         if not self.reset_threshold >= 0.0:
             raise ValueError(f"TokenizerConfig.reset_threshold must be >= 0, got {self.reset_threshold}")
         if not self.std_floor > 0.0:
@@ -114,6 +118,6 @@ class TokenizerConfig:
 
 PRESETS: dict[str, TokenizerConfig] = {
     "paper": TokenizerConfig(),
-    "cpu": TokenizerConfig(width=128, code_dim=128),
+    "cpu": TokenizerConfig(width=128, code_dim=128, dead_after_steps=20),
     "tiny": TokenizerConfig(width=32, code_dim=16, codebook_size=64, depth=2),
 }

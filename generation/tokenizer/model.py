@@ -77,7 +77,8 @@ class MotionVQVAE(nn.Module):
         self.config = config
         self.encoder = build_encoder(config)
         self.decoder = build_decoder(config)
-        self.quantizer = EMAQuantizer(config.codebook_size, config.code_dim, config.ema_decay, config.reset_threshold)
+        self.quantizer = EMAQuantizer(config.codebook_size, config.code_dim, config.ema_decay, config.reset_threshold,
+                                      config.dead_after_steps)
         self.register_buffer("norm_mean", torch.zeros(config.feature_dim))
         self.register_buffer("norm_std", torch.ones(config.feature_dim))
         if normalizer is not None:

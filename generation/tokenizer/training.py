@@ -140,7 +140,7 @@ TRAIN_PRESETS: dict[str, TokenizerTrainConfig] = {
     "paper": TokenizerTrainConfig(model="paper", device="cuda", torch_threads=0),
     # The CPU budget this project's shipped tokenizer was trained with: same optimizer and loss, a smaller
     # batch (more updates per CPU hour) and a schedule compressed to what two cores do in about an hour.
-    "cpu": TokenizerTrainConfig(model="cpu", epochs=18, batch_size=64, lr_milestones=(11, 15, 17),
+    "cpu": TokenizerTrainConfig(model="cpu", epochs=25, batch_size=64, lr=5e-4, lr_milestones=(15, 20, 23),
                                 checkpoint_every=100),
     "tiny": TokenizerTrainConfig(model="tiny", epochs=2, batch_size=8, window=16, lr_milestones=(1,),
                                  checkpoint_every=4, eval_clips=4),

@@ -3,6 +3,7 @@
     zerowbc vlm train --dataset DIR --preset stage1 --motion-tokenizer checkpoints/tokenizer_cpu
     zerowbc vlm train --dataset DIR --preset stage2 [--model runs/vlm_stage1/final]
     zerowbc vlm train --out-dir runs/vlm_stage1 --resume [--epochs N]
+    zerowbc vlm ground --dataset DIR [--out-dir runs/vlm_ground]      # stage 0 for the tiny model (grounding.py)
 
 ``--resume`` takes every setting from the run's checkpoint; flags given with it override (``--epochs``
 to extend a run). Bad input is one error line and exit status 2; Ctrl-C writes a checkpoint of the
@@ -63,6 +64,33 @@ def cmd_train(args: argparse.Namespace) -> int:
     return status
 
 
+_GROUND_OVERRIDES = (("motion_tokenizer", str), ("text_vocab_size", int), ("epochs", int), ("batch_size", int),
+                     ("lr", float), ("warmup_steps", int), ("seed", int), ("torch_threads", int),
+                     ("checkpoint_every", int), ("eval_samples", int), ("max_train_samples", int))
+
+
+def cmd_ground(args: argparse.Namespace) -> int:
+    from generation.vlm import grounding as gr
+
+    overrides = train_overrides(args, [name for name, _ in _GROUND_OVERRIDES])
+    if args.source:
+        overrides["sources"] = tuple(args.source)
+    config = train_config(args, overrides, saved=gr.saved_config, fresh=lambda o: gr.GroundingConfig(**o),
+                          default_out_dir=gr.GroundingConfig().out_dir)
+    if not args.resume and not Path(config.motion_tokenizer).is_dir():
+        raise env_cli.CLIError(f"--motion-tokenizer {config.motion_tokenizer}: no such folder (a VQ-VAE trained by "
+                               f"`zerowbc tokenizer train`)")
+    status = run_training(args, "vlm", config, checkpoint_name=gr.CHECKPOINT_NAME, run_files=gr.RUN_FILES,
+                          build=lambda: gr.GroundingTrainer(config, resume=args.resume),
+                          describe=lambda t: f"grounding pretraining of the tiny vision tower, {len(t.rows)} "
+                                             f"training images of {'+'.join(config.sources)}, {t.steps_per_epoch} "
+                                             f"steps per epoch")
+    if status == 0:
+        logger.info("grounded model written to %s; train stage 1 from it with --model", Path(config.out_dir) /
+                    gr.FINAL_DIR)
+    return status
+
+
 def add_parser(commands: argparse._SubParsersAction) -> None:
     from generation.data.reader import SOURCES
     from generation.vlm.training import TRAIN_PRESETS
@@ -84,6 +112,18 @@ def add_parser(commands: argparse._SubParsersAction) -> None:
     train.add_argument("--resume", action="store_true", help="continue the run in --out-dir exactly")
     train.add_argument("--force", action="store_true", help="replace a run that --out-dir already holds")
     train.set_defaults(run=cmd_train)
+
+    ground = sub.add_parser("ground", help="stage 0: grounding pretraining of the tiny model's vision tower "
+                                           "(where each prop kind is, per image token)")
+    ground.add_argument("--dataset", help="dataset folder (python -m generation.data.dataset)")
+    ground.add_argument("--out-dir", dest="out_dir", help="run folder (default: runs/vlm_ground)")
+    for name, kind in _GROUND_OVERRIDES:
+        ground.add_argument(f"--{name.replace('_', '-')}", dest=name, type=kind)
+    ground.add_argument("--source", action="append", choices=["ego_interaction", "ego_general"],
+                        help="images of this source (repeatable; default: both)")
+    ground.add_argument("--resume", action="store_true", help="continue the run in --out-dir exactly")
+    ground.add_argument("--force", action="store_true", help="replace a run that --out-dir already holds")
+    ground.set_defaults(run=cmd_ground)
 
 
 def main(argv: list[str] | None = None) -> int:

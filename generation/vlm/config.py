@@ -171,10 +171,11 @@ def token_ids(tokenizer) -> dict[str, int]:
 
 
 QWEN25_VL_3B = GeneratorArch()
-# The CPU model: 2 text layers of width 64 (head_dim 16, M-RoPE [2, 3, 3]) and a 2-block ViT of width 32
+# The CPU model: 2 text layers of width 64 (head_dim 16, M-RoPE [2, 3, 3]) and a 2-block ViT of width 64
 # whose window (56 px = 2x2 merged tokens) is smaller than the images, so window attention is exercised.
+# (Width 32 learnt no grounding in a first try, generation.vlm.grounding's docstring.)
 TINY = GeneratorArch(hidden_size=64, num_layers=2, num_heads=4, num_kv_heads=2, intermediate_size=128,
                      max_position_embeddings=4096, tie_word_embeddings=False,
-                     vision=VisionArch(depth=2, hidden_size=32, intermediate_size=64, num_heads=2, window_size=56,
+                     vision=VisionArch(depth=2, hidden_size=64, intermediate_size=128, num_heads=4, window_size=56,
                                        fullatt_block_indexes=(1,)))
 PRESETS = {"qwen2.5-vl-3b": QWEN25_VL_3B, "tiny": TINY}

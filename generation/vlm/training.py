@@ -232,6 +232,18 @@ def tiny_text_corpus(dataset: str) -> list[str]:
     return [*table["instruction"], *(t for row in table["paraphrases"] for t in row)]
 
 
+def build_tiny_generator(dataset: str, motion_tokenizer: str, text_vocab_size: int) -> MotionGenerator:
+    """A new tiny generator (random weights: seed torch first) around the VQ-VAE folder ``motion_tokenizer``,
+    its BPE trained on the dataset's training instructions (:func:`tiny_text_corpus`)."""
+    from generation.tokenizer.model import MotionVQVAE
+    from generation.vlm.config import GeneratorArch
+    from generation.vlm.text_tokenizer import train_text_tokenizer
+
+    vqvae = MotionVQVAE.from_pretrained(motion_tokenizer)
+    text = train_text_tokenizer(tiny_text_corpus(dataset), text_vocab_size, vqvae.config.codebook_size)
+    return MotionGenerator.from_config(GeneratorArch.preset("tiny"), text, vqvae, dtype=torch.float32)
+
+
 def frozen_fingerprint(generator: MotionGenerator) -> str:
     """SHA-256 of what a resume takes from the starting folder: frozen tensors, VQ-VAE, tokenizer size."""
     digest = hashlib.sha256()
@@ -296,15 +308,9 @@ class VLMTrainer:
             if not (Path(cfg.model) / "config.json").is_file():
                 raise ValueError(f"vlm training: {cfg.model} is not a model folder (no config.json)")
             return Path(cfg.model).resolve()
-        from generation.tokenizer.model import MotionVQVAE
-        from generation.vlm.config import GeneratorArch
-        from generation.vlm.text_tokenizer import train_text_tokenizer
-
         if not cfg.motion_tokenizer:
             raise ValueError("vlm training: model 'tiny' needs motion_tokenizer (a VQ-VAE folder)")
-        vqvae = MotionVQVAE.from_pretrained(cfg.motion_tokenizer)
-        text = train_text_tokenizer(tiny_text_corpus(cfg.dataset), cfg.text_vocab_size, vqvae.config.codebook_size)
-        generator = MotionGenerator.from_config(GeneratorArch.preset("tiny"), text, vqvae, dtype=torch.float32)
+        generator = build_tiny_generator(cfg.dataset, cfg.motion_tokenizer, cfg.text_vocab_size)
         return generator.save_pretrained(self.out_dir / INITIAL_DIR).resolve()
 
     def _load_generator(self) -> MotionGenerator:

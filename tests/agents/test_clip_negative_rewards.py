@@ -53,3 +53,23 @@ def test_recorded_in_the_checkpoint_and_kept_on_resume(tmp_path, capsys):
     state = load_checkpoint(run / CHECKPOINT_NAME)
     assert state["config"]["clip_negative_rewards"] is False and state["config_changes"] == []
     assert CheckpointPolicy(run / "policy.pt").clip_negative_rewards is False
+
+
+def test_one_switch_the_env_preset_holds_the_default_and_the_trainer_follows_it():
+    # Issue 18: the default was written twice (RewardConfig via for_training and TrainConfig); now the
+    # trainer's fields take their defaults from the preset, and its env is the preset plus its choices.
+    from zerowbc_envs.tasks.tracking.config import TrackingEnvConfig
+
+    preset = TrackingEnvConfig.for_training()
+    config = TrainConfig()
+    assert config.clip_negative_rewards is preset.rewards.clip_negative
+    assert config.domain_randomization is preset.domain_randomization.enabled
+    assert config.observation_noise is preset.observation_noise.enabled
+    for variant in ("ours", "general"):
+        for clip in (True, False):
+            env = TrainConfig(variant=variant, clip_negative_rewards=clip, observation_noise=False).env_config()
+            assert env.rewards.clip_negative is clip and not env.observation_noise.enabled
+            # Everything the run did not choose is the preset's: noise magnitudes, DR ranges, thresholds.
+            assert env.domain_randomization == preset.domain_randomization
+            assert env.observation_noise == dataclasses.replace(preset.observation_noise, enabled=False)
+            assert env.rewards.contact_force_threshold == preset.rewards.contact_force_threshold

@@ -156,6 +156,46 @@ def test_dead_code_reset_revives_unused_codes():
     assert (q.codebook[alive] - before[alive]).abs().max() < 1.0  # the others only drifted by EMA
 
 
+def test_dead_after_steps_keeps_rarely_used_codes_and_redraws_only_the_unused():
+    # The EMA threshold re-draws a code whose usage per batch is below 1 even while it is in use (with
+    # 1,024 latents over 2,048 codes that was about 1,200 live codes a step); the step rule keeps it.
+    torch.manual_seed(0)
+    steps = 5
+    rules = {"ema": EMAQuantizer(16, 4, decay=0.99, reset_threshold=1.0).train(),
+             "steps": EMAQuantizer(16, 4, decay=0.99, dead_after_steps=steps).train()}
+    for q in rules.values():
+        q(torch.randn(2, 4, 6))  # initialize from data
+        q.codebook.copy_(torch.arange(16.0)[:, None].repeat(1, 4) * 10.0)  # codes far apart on a line
+        q.ema_sum.copy_(q.codebook)
+        q.ema_count.fill_(1.0)
+    code_of = {k: torch.full((1, 4, 1), 10.0 * k) for k in range(16)}
+    for q in rules.values():
+        resets = []
+        for step in range(3 * steps):
+            # Codes 0-7 are used every step, code 8 every other step (alive, rarely), codes 9-15 never.
+            used = [*range(8), *([8] if step % 2 == 0 else [])]
+            before = q.codebook.clone()
+            q(torch.cat([code_of[k] for k in used], dim=2))
+            resets.append({k for k in range(16) if not torch.equal(q.codebook[k], before[k])
+                           and (q.codebook[k] - before[k]).abs().max() > 1.0})
+        q.redrawn = set().union(*resets)
+    assert 8 in rules["ema"].redrawn  # the old rule throws away a code in use
+    assert 8 not in rules["steps"].redrawn and not set(range(8)) & rules["steps"].redrawn
+    assert set(range(9, 16)) <= rules["steps"].redrawn  # the unused ones come back as data
+    assert int(rules["steps"].unused_steps[8]) <= 1
+
+
+def test_the_step_rule_is_saved_and_old_tokenizers_load_without_its_counter():
+    fresh = MotionVQVAE(dataclasses.replace(TINY, dead_after_steps=7))
+    assert "quantizer.unused_steps" in fresh.state_dict()
+    assert "quantizer.unused_steps" not in MotionVQVAE(TINY).state_dict()  # EMA-rule files keep their tensors
+    with pytest.raises(ValueError, match="dead_after_steps"):
+        dataclasses.replace(TINY, dead_after_steps=-1)
+    saved = TINY.to_dict()
+    del saved["dead_after_steps"]  # a config.json written before the field
+    assert TokenizerConfig.from_dict(saved).dead_after_steps == 0
+
+
 def test_ema_update_moves_a_used_code_toward_its_assigned_mean():
     torch.manual_seed(0)
     q = EMAQuantizer(codebook_size=8, code_dim=3, decay=0.99, reset_threshold=1.0).train()

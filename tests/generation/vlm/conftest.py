@@ -72,3 +72,11 @@ def new_motion_tokenizer():
 @pytest.fixture
 def new_image():
     return random_image
+
+
+@pytest.fixture(scope="session")
+def vqvae_dir(tmp_path_factory):
+    """A saved tiny VQ-VAE folder (random weights), what the trainers take as --motion-tokenizer."""
+    path = tmp_path_factory.mktemp("vqvae") / "tiny"
+    make_motion_tokenizer(0).save_pretrained(str(path))
+    return path

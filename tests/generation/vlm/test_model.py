@@ -32,8 +32,8 @@ def test_only_the_language_model_embeddings_and_head_train(generator):
     assert counts["total"] == numel(model) == counts["trainable"] + counts["frozen"]
     for name, p in model.named_parameters():
         assert p.requires_grad == (not name.startswith("model.visual.")), name
-    # The tiny architecture's size, stated: ~0.21 M parameters with 64 motion codes.
-    assert 150_000 < counts["total"] < 300_000
+    # The tiny architecture's size, stated: ~0.36 M parameters with 64 motion codes, 0.24 M of them the tower.
+    assert 300_000 < counts["total"] < 420_000 and 200_000 < counts["vision"] < 280_000
 
 
 def test_tiny_generator_saves_and_reloads_identically(generator, image, tmp_path, new_motion_tokenizer):

@@ -24,17 +24,6 @@ from generation.vlm.training import (
 )
 
 
-@pytest.fixture(scope="module")
-def vqvae_dir(tmp_path_factory):
-    from generation.tokenizer.config import TokenizerConfig
-    from generation.tokenizer.model import MotionVQVAE
-
-    torch.manual_seed(0)
-    path = tmp_path_factory.mktemp("vqvae") / "tiny"
-    MotionVQVAE(TokenizerConfig.preset("tiny")).save_pretrained(str(path))
-    return path
-
-
 def tiny_config(small_dataset, vqvae_dir, out_dir, **changes) -> VLMTrainConfig:
     return VLMTrainConfig.preset("tiny-test", dataset=str(small_dataset), out_dir=str(out_dir),
                                  motion_tokenizer=str(vqvae_dir), **changes)

@@ -112,4 +112,6 @@ def test_plain_qwen_folder_gets_motion_tokens_without_losing_rows(tmp_path, new_
         assert torch.equal(emb[:old], model.get_input_embeddings().weight[:old])
         # The motion rows (padding rows of the checkpoint when there was room) are re-initialised at the mean.
         assert (emb[old:old + 66] - model.get_input_embeddings().weight[:old].mean(0)).abs().max() < 0.05
-        assert len(gen.generate_tokens(new_image(), "kick the ball", max_tokens=3)) == 3
+        answer = gen.generate_tokens(new_image(), "kick the ball", max_tokens=3)  # random weights: 1-3 codes
+        assert 1 <= len(answer) <= 3 and (answer.ended or len(answer) == 3)
+        assert ((answer.codes >= 0) & (answer.codes < 64)).all()
