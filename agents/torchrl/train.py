@@ -409,7 +409,8 @@ class Trainer:
         cfg = self.config
         with torch.no_grad():
             self.gae(batch)
-        flat = batch.reshape(-1)
+        # GAE has read the next observations; the minibatches copy only what the loss reads.
+        flat = batch.reshape(-1).exclude("next")
         size = flat.shape[0] // cfg.minibatches
         kls, losses = [], []
         for _ in range(cfg.epochs):

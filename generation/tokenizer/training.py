@@ -139,7 +139,8 @@ TRAIN_PRESETS: dict[str, TokenizerTrainConfig] = {
     # The paper's table: AdamW 2e-4 decayed at 150/250/350, batch 256, clip 1.0, FP16, 1500 epochs.
     "paper": TokenizerTrainConfig(model="paper", device="cuda", torch_threads=0),
     # The CPU budget this project's shipped tokenizer was trained with: same optimizer and loss, a smaller
-    # batch (more updates per CPU hour) and a schedule compressed to what two cores do in about an hour.
+    # batch (more updates per CPU hour), a higher lr (better after 2 epochs: checkpoints/tokenizer_cpu/README.md)
+    # and a schedule compressed to what one core does in about 50 minutes.
     "cpu": TokenizerTrainConfig(model="cpu", epochs=25, batch_size=64, lr=5e-4, lr_milestones=(15, 20, 23),
                                 checkpoint_every=100),
     "tiny": TokenizerTrainConfig(model="tiny", epochs=2, batch_size=8, window=16, lr_milestones=(1,),

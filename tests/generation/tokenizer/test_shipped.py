@@ -23,10 +23,10 @@ def tokenizer() -> MotionVQVAE:
 def test_shipped_tokenizer_reconstructs_unseen_motions(tokenizer, small_dataset):
     motions = read_motions(small_dataset, "train") + read_motions(small_dataset, "test")
     metrics = reconstruction_metrics(tokenizer, motions)
-    # Measured 46 mm here (52 mm on the build's own test split): short of the 40 mm the issue asks, see
-    # checkpoints/tokenizer_cpu/README.md. The bound guards against a regression, and the baseline below
-    # (holding the first frame) shows the codes carry the motion.
-    assert metrics["mpjpe_mm"] < 60.0, metrics
+    # Measured 34 mm here (36 mm on the build's own test split, checkpoints/tokenizer_cpu/README.md; the
+    # issue asks for 40). The bound guards against a regression, and the baseline below (holding the first
+    # frame) shows the codes carry the motion.
+    assert metrics["mpjpe_mm"] < 40.0, metrics
     held = []
     for m in motions:
         ref = forward_kinematics(m)[0]
