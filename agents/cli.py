@@ -169,6 +169,8 @@ def build_parser() -> argparse.ArgumentParser:
     train.add_argument("--clip-negative-rewards", dest="clip_negative_rewards", action=argparse.BooleanOptionalAction,
                        help="floor every step reward at 0 (only-positive rewards; the paper does not); default: the "
                             "resumed run's setting, else on")
+    train.add_argument("--device", help="where the networks and the update run: cpu (default), cuda or cuda:N; "
+                                        "physics stays on the CPU")
     train.add_argument("--lr-bounds", dest="lr_bounds", type=float, nargs=2, metavar=("LOW", "HIGH"),
                        help="range of the KL-adaptive learning rate")
     train.add_argument("--resume", action="store_true", help="continue the run in --out-dir exactly")

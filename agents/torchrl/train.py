@@ -107,6 +107,9 @@ class TrainConfig:
     out_dir: str = "runs/tracker"
     seed: int = 0
     torch_threads: int | None = None
+    # Where the networks, the rollout batch and the update live; physics stays on the CPU (MuJoCo's C
+    # backend, one thread per core), so a GPU machine trains with its cores stepping and its GPU learning.
+    device: str = "cpu"
     tensorboard: bool = True
     model: ModelConfig = field(default_factory=ModelConfig)
 
@@ -120,6 +123,12 @@ class TrainConfig:
                 raise ValueError(f"{name} must be a whole number >= 1, got {value!r}")
         if self.torch_threads is not None and self.torch_threads < 1:
             raise ValueError(f"torch_threads must be >= 1, got {self.torch_threads}")
+        try:
+            kind = torch.device(self.device).type
+        except (RuntimeError, TypeError):
+            kind = None
+        if kind not in ("cpu", "cuda"):
+            raise ValueError(f"device must be 'cpu', 'cuda' or 'cuda:N', got {self.device!r}")
         finite = {k: getattr(self, k) for k in ("learning_rate", "kl_target", "gamma", "lam", "clip", "entropy",
                                                 "value_coef", "max_grad_norm", "reset_noise_scale",
                                                 "init_norm_samples")}
@@ -176,10 +185,11 @@ class TrainConfig:
         return self.model
 
 
-def build_modules(structure: dict, action_dim: int, critic_dim: int, config: ModelConfig):
-    """TorchRL actor (Gaussian over actions from ``policy``) and critic (value from ``critic``)."""
-    actor_net = Actor(ActorLayout.from_structure(structure["policy"]), action_dim, config)
-    critic_net = Critic(critic_dim, config)
+def build_modules(structure: dict, action_dim: int, critic_dim: int, config: ModelConfig,
+                  device: torch.device | str = "cpu"):
+    """TorchRL actor (Gaussian over actions from ``policy``) and critic (value from ``critic``), on ``device``."""
+    actor_net = Actor(ActorLayout.from_structure(structure["policy"]), action_dim, config).to(device)
+    critic_net = Critic(critic_dim, config).to(device)
     actor = ProbabilisticActor(
         TensorDictModule(actor_net, in_keys=["policy"], out_keys=["loc", "scale"]),
         in_keys=["loc", "scale"], distribution_class=IndependentNormal, return_log_prob=True,
@@ -189,7 +199,7 @@ def build_modules(structure: dict, action_dim: int, critic_dim: int, config: Mod
 
 
 # Settings of one sitting that do not change what is trained; a resume may change them silently.
-SITTING_FIELDS = ("iterations", "out_dir", "checkpoint_every", "torch_threads", "tensorboard",
+SITTING_FIELDS = ("iterations", "out_dir", "checkpoint_every", "torch_threads", "device", "tensorboard",
                   "init_from", "init_norm_samples")
 
 
@@ -235,15 +245,18 @@ class Trainer:
         self.out_dir = Path(config.out_dir)
         if config.torch_threads:
             torch.set_num_threads(config.torch_threads)
+        self.device = torch.device(config.device)
+        if self.device.type == "cuda" and not torch.cuda.is_available():
+            raise ValueError(f"device {config.device!r} asked for, but torch sees no GPU")
         torch.manual_seed(config.seed)
         self.native = G1InteractiveTrackingVectorEnv(config.num_envs, config.env_config(),
                                                      autoreset_mode=AutoresetMode.DISABLED)
-        self.env = GymWrapper(self.native, device="cpu")
+        self.env = GymWrapper(self.native, device=self.device)
         self.env.set_seed(config.seed)
         action_dim = self.native.single_action_space.shape[0]
         critic_dim = self.native.single_observation_space["critic"].shape[0]
         self.actor, self.critic, self.actor_net, self.critic_net = build_modules(
-            self.native.observation_structure, action_dim, critic_dim, config.model_config())
+            self.native.observation_structure, action_dim, critic_dim, config.model_config(), self.device)
         self.loss = ClipPPOLoss(self.actor, self.critic, clip_epsilon=config.clip, entropy_coeff=config.entropy,
                                 critic_coeff=config.value_coef, loss_critic_type="l2", normalize_advantage=True)
         self.gae = GAE(gamma=config.gamma, lmbda=config.lam, value_network=self.critic, average_gae=False)
@@ -264,6 +277,10 @@ class Trainer:
         elif config.init_from:
             self.warm_start(Path(config.init_from))
         self.sampler.push_to(self.native)
+
+    @property
+    def frames_per_iteration(self) -> int:
+        return self.config.num_envs * self.config.steps_per_env
 
     # ------------------------------------------------------------------ checkpoints
     def state_dict(self) -> dict:

@@ -257,3 +257,18 @@ def test_evaluation_over_perturbed_starts():
     assert again["per_clip"]["stand"]["mpjpe"] == row["mpjpe"]  # seeded
     with pytest.raises(ValueError, match="reset_noise_scale"):
         evaluate(FeedforwardPolicy(), clips=["stand"], episodes=3)
+
+
+def test_device_is_checked_where_it_is_built(tmp_path, capsys):
+    from agents.cli import main
+
+    with pytest.raises(ValueError, match="device"):
+        TrainConfig(device="tpu")
+    assert TrainConfig(device="cuda:1").device == "cuda:1"
+    if not torch.cuda.is_available():
+        with pytest.raises(ValueError, match="no GPU"):
+            Trainer(TrainConfig(**SMALL, device="cuda", out_dir=str(tmp_path / "gpu")))
+        with pytest.raises(SystemExit) as exit_info:
+            main(["-q", "train", "--device", "cuda", "--out-dir", str(tmp_path / "cli"), "--iterations", "1"])
+        err = capsys.readouterr().err
+        assert exit_info.value.code == 2 and len(err.strip().splitlines()) == 1 and "no GPU" in err and not (tmp_path / "cli" / "checkpoint.pt").exists()

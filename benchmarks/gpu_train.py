@@ -1,0 +1,195 @@
+"""One GPU lease for the tracker, sized to fit about 12 minutes: check, measure, train, report.
+
+Run by ``benchmarks/gpu_train.sh`` on the lent machine (which installs the carried wheels first), or
+here on the CPU to check everything but the speed (``--device cpu --budget-s 60 --worlds 64 128``):
+
+1. **Check.** The actor and critic on ``--device`` against the same networks on the CPU, on
+   observations from the env: the largest difference of their outputs (float32; bounded by 1e-4).
+   The physics is MuJoCo's C backend on the host's cores in both cases; a GPU physics backend
+   (MuJoCo Warp) is the scale issue's, not here yet.
+2. **Throughput.** For each ``--worlds`` count: env steps per second of the native vector env alone
+   (random actions, one thread per core) and of one training iteration (collection with the
+   policy on ``--device`` plus the PPO update there).
+3. **Training.** ``zerowbc train``'s trainer with ``--device`` at the largest measured world count
+   whose iteration took at most ``--max-iteration-s``, warm-started from the shipped tracker, on
+   ``--motions`` (default: the built-in clips), until ``--budget-s`` is spent; checkpoints as usual.
+
+Everything it writes goes under ``--out``: ``report.json`` (versions, check, throughput table, the
+training's settings and curve summary), ``throughput.md``, and the run folder ``tracker/``
+(``checkpoint.pt``, ``policy.pt``, ``history.json``): six files with ``log.txt``, within what the
+device tool brings back (8 files of at most 16 MiB).
+
+    python benchmarks/gpu_train.py --out $OUT [--device cuda] [--worlds 1024 4096 8192] [--budget-s 420]
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import os
+import platform
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+
+def versions() -> dict:
+    from importlib import metadata
+
+    found = {}
+    for name in ("torch", "torchrl", "tensordict", "mujoco", "gymnasium", "numba", "numpy"):
+        try:
+            found[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            found[name] = None
+    found["python"] = platform.python_version()
+    found["cpus"] = os.cpu_count()
+    found["gpu"] = torch.cuda.get_device_name(0) if torch.cuda.is_available() else None
+    return found
+
+
+def check_networks(device: str) -> dict:
+    """Max |difference| of actor (loc) and critic outputs between ``device`` and the CPU, same weights, env inputs."""
+    from gymnasium.vector import AutoresetMode
+
+    from agents.torchrl.models import Actor, ActorLayout, Critic, ModelConfig
+    from zerowbc_envs.tasks.tracking.config import TrackingEnvConfig
+    from zerowbc_envs.tasks.tracking.vector_env import G1InteractiveTrackingVectorEnv
+
+    env = G1InteractiveTrackingVectorEnv(16, TrackingEnvConfig.for_training(), autoreset_mode=AutoresetMode.DISABLED)
+    obs, _ = env.reset(seed=0)
+    torch.manual_seed(0)
+    actor = Actor(ActorLayout.from_structure(env.observation_structure["policy"]), 29, ModelConfig())
+    critic = Critic(obs["critic"].shape[1], ModelConfig())
+    for module in (actor, critic):  # statistics from the data, so the normalizers are not the identity
+        module.norm.update(torch.as_tensor(obs["policy" if module is actor else "critic"]))
+    env.close()
+    policy, privileged = torch.as_tensor(obs["policy"]), torch.as_tensor(obs["critic"])
+    with torch.no_grad():
+        cpu_loc, cpu_value = actor(policy)[0], critic(privileged)
+        actor.to(device), critic.to(device)
+        dev_loc, dev_value = actor(policy.to(device))[0].cpu(), critic(privileged.to(device)).cpu()
+    result = {"device": device, "actor_max_abs_diff": float((cpu_loc - dev_loc).abs().max()),
+              "critic_max_abs_diff": float((cpu_value - dev_value).abs().max())}
+    result["ok"] = result["actor_max_abs_diff"] < 1e-4 and result["critic_max_abs_diff"] < 1e-4
+    return result
+
+
+def stepping_rate(worlds: int, steps: int = 24) -> float:
+    from gymnasium.vector import AutoresetMode
+
+    from zerowbc_envs.tasks.tracking.config import TrackingEnvConfig
+    from zerowbc_envs.tasks.tracking.vector_env import G1InteractiveTrackingVectorEnv
+
+    env = G1InteractiveTrackingVectorEnv(worlds, TrackingEnvConfig.for_training(), autoreset_mode=AutoresetMode.DISABLED)
+    env.reset(seed=0)
+    rng = np.random.default_rng(0)
+    actions = rng.normal(size=(worlds, 29)).astype(np.float32)
+    env.step(actions)  # warm-up (numba dispatch, first contacts)
+    start = time.perf_counter()
+    for _ in range(steps):
+        _, _, terminated, truncated, _ = env.step(actions)
+        done = terminated | truncated
+        if done.any():
+            env.reset(options={"reset_mask": done})
+    rate = worlds * steps / (time.perf_counter() - start)
+    env.close()
+    return rate
+
+
+def train_config(args: argparse.Namespace, worlds: int, out_dir: Path, iterations: int):
+    from agents.shipped import SHIPPED_POLICY
+    from agents.torchrl.train import TrainConfig
+
+    warm = SHIPPED_POLICY.parent / "warm_start.pt"
+    return TrainConfig(num_envs=worlds, iterations=iterations, motions=args.motions, device=args.device,
+                       out_dir=str(out_dir), init_from=str(warm) if warm.is_file() else None,
+                       reset_noise_scale=args.reset_noise_scale, checkpoint_every=5, tensorboard=False,
+                       torch_threads=args.torch_threads)
+
+
+def iteration_seconds(args: argparse.Namespace, worlds: int, scratch: Path) -> float:
+    """Seconds of one training iteration at ``worlds`` (the second of two: the first warms up)."""
+    from agents.torchrl.train import Trainer
+
+    trainer = Trainer(train_config(args, worlds, scratch / f"probe_{worlds}", iterations=2))
+    try:
+        trainer.train(progress=False)
+        return trainer.frames_per_iteration / trainer.history[-1]["env_steps_per_s"]
+    finally:
+        trainer.close()
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--out", default=os.environ.get("OUT", "outputs/gpu_run"))
+    parser.add_argument("--device", default="cuda")
+    parser.add_argument("--worlds", type=int, nargs="+", default=[1024, 4096, 8192])
+    parser.add_argument("--budget-s", type=float, default=420.0, help="wall-clock seconds of training")
+    parser.add_argument("--max-iteration-s", type=float, default=20.0,
+                        help="the largest world count whose iteration takes at most this trains")
+    parser.add_argument("--motions", default="builtin")
+    parser.add_argument("--reset-noise-scale", type=float, default=0.3)
+    parser.add_argument("--torch-threads", type=int, default=None)
+    args = parser.parse_args(argv)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    report: dict = {"versions": versions(), "args": vars(args)}
+
+    def write() -> None:
+        (out / "report.json").write_text(json.dumps(report, indent=1) + "\n")
+
+    if args.device.startswith("cuda") and not torch.cuda.is_available():
+        print(f"gpu_train: --device {args.device} asked for, but torch sees no GPU", file=sys.stderr)
+        return 2
+    started = time.perf_counter()
+    report["check"] = check_networks(args.device)
+    print("check:", report["check"], flush=True)
+    write()
+    rows = []
+    scratch = Path(tempfile.mkdtemp(prefix="gpu_train_probe_"))  # probe runs: not among the files that come back
+    for worlds in sorted(args.worlds):
+        row = {"worlds": worlds, "stepping_env_steps_per_s": stepping_rate(worlds)}
+        seconds = iteration_seconds(args, worlds, scratch)
+        row.update(iteration_s=seconds, training_env_steps_per_s=worlds * 24 / seconds)
+        rows.append(row)
+        print("throughput:", row, flush=True)
+        report["throughput"] = rows
+        write()
+        if seconds > args.max_iteration_s:
+            break
+    (out / "throughput.md").write_text(
+        "| worlds | stepping (env steps/s) | training iteration (s) | training (env steps/s) |\n|---:|---:|---:|---:|\n"
+        + "".join(f"| {r['worlds']} | {r['stepping_env_steps_per_s']:.0f} | {r['iteration_s']:.2f} | "
+                  f"{r['training_env_steps_per_s']:.0f} |\n" for r in rows))
+    fits = [r for r in rows if r["iteration_s"] <= args.max_iteration_s] or rows[:1]
+    chosen = fits[-1]
+    iterations = max(1, int(args.budget_s / chosen["iteration_s"]))  # the probes above are not in the budget
+    from agents.torchrl.train import Trainer
+
+    config = train_config(args, chosen["worlds"], out / "tracker", iterations)
+    report["training"] = {"config": dataclasses.asdict(config), "planned_iterations": iterations}
+    write()
+    trainer = Trainer(config)
+    try:
+        trainer.train(progress=False)
+    finally:
+        trainer.close()
+    history = trainer.history
+    report["training"].update(
+        iterations=trainer.iteration, env_steps=trainer.iteration * trainer.frames_per_iteration,
+        seconds=time.perf_counter() - started,
+        first={k: history[0].get(k) for k in ("reward", "mpjpe", "episode_length", "env_steps_per_s")},
+        last={k: history[-1].get(k) for k in ("reward", "mpjpe", "episode_length", "env_steps_per_s")})
+    write()
+    print("training:", report["training"]["last"], flush=True)
+    return 0 if report["check"]["ok"] else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,43 @@
+"""benchmarks/gpu_train.py, the prepared GPU lease, checked on the CPU for everything but speed."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def load_script():
+    spec = importlib.util.spec_from_file_location("gpu_train", ROOT / "benchmarks" / "gpu_train.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_the_whole_lease_runs_on_the_cpu(tmp_path):
+    script = load_script()
+    assert script.main(["--device", "cpu", "--out", str(tmp_path), "--worlds", "4", "8", "--budget-s", "2",
+                        "--torch-threads", "1"]) == 0
+    report = json.loads((tmp_path / "report.json").read_text())
+    assert report["check"]["ok"] and report["check"]["actor_max_abs_diff"] == 0.0
+    assert [row["worlds"] for row in report["throughput"]] == [4, 8]
+    assert all(row["stepping_env_steps_per_s"] > 0 and row["iteration_s"] > 0 for row in report["throughput"])
+    assert report["training"]["config"]["num_envs"] == 8 and report["training"]["iterations"] >= 1
+    assert {p.name for p in (tmp_path / "tracker").iterdir()} >= {"checkpoint.pt", "policy.pt", "history.json"}
+    assert "| 8 |" in (tmp_path / "throughput.md").read_text()
+    # Everything that comes back fits the device tool's limits: at most 8 files, 16 MiB each.
+    files = [p for p in tmp_path.rglob("*") if p.is_file()]
+    assert len(files) <= 7 and all(p.stat().st_size < 16 * 2**20 for p in files)
+
+
+def test_a_missing_gpu_is_one_line_and_status_2(tmp_path, capsys):
+    import torch
+
+    if torch.cuda.is_available():
+        pytest.skip("this machine has a GPU")
+    assert load_script().main(["--device", "cuda", "--out", str(tmp_path)]) == 2
+    assert "no GPU" in capsys.readouterr().err
