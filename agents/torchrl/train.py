@@ -259,7 +259,8 @@ class Trainer:
             self.native.observation_structure, action_dim, critic_dim, config.model_config(), self.device)
         self.loss = ClipPPOLoss(self.actor, self.critic, clip_epsilon=config.clip, entropy_coeff=config.entropy,
                                 critic_coeff=config.value_coef, loss_critic_type="l2", normalize_advantage=True)
-        self.gae = GAE(gamma=config.gamma, lmbda=config.lam, value_network=self.critic, average_gae=False)
+        # No value network: _values() writes the values GAE reads (one critic pass instead of two).
+        self.gae = GAE(gamma=config.gamma, lmbda=config.lam, value_network=None, average_gae=False)
         # Fused: one kernel for all 1.26 M parameters, 2.6 ms a step against 7.4 for the default on this CPU.
         self.optimizer = torch.optim.Adam(self.loss.parameters(), lr=config.learning_rate, fused=True)
         self._actor_outputs: list[tuple[torch.Tensor, torch.Tensor]] = []
@@ -422,9 +423,27 @@ class Trainer:
         if torch.is_grad_enabled():  # the loss's forward, not collection
             self._actor_outputs[:] = [tuple(t.detach() for t in outputs)]
 
+    def _values(self, batch) -> None:
+        """``state_value`` and ``("next", "state_value")`` of a (envs, time) batch, for GAE.
+
+        Where an episode goes on, the next observation is the following step's observation (same
+        tensor, noise included), so its value is that step's: the critic runs on the batch once, plus
+        the next observations of the last step and of the steps after which an env was reset.
+        """
+        values = self.critic(batch.select("critic"))["state_value"]
+        next_values = torch.empty_like(values)
+        next_values[:, :-1] = values[:, 1:]
+        fresh = batch["next", "done"].clone()
+        fresh[:, -1] = True
+        where = fresh.squeeze(-1).nonzero(as_tuple=True)
+        next_values[where] = self.critic_net(batch["next", "critic"][where])
+        batch["state_value"] = values
+        batch["next", "state_value"] = next_values
+
     def _update(self, batch) -> dict:
         cfg = self.config
         with torch.no_grad():
+            self._values(batch)
             self.gae(batch)
         # GAE has read the next observations; the minibatches copy only what the loss reads.
         flat = batch.reshape(-1).exclude("next")

@@ -323,7 +323,7 @@ class GroundingTrainer:
 
     def train(self, progress: bool = True, stop_after: int | None = None) -> History:
         run_steps(self, self.config.checkpoint_every, desc="vlm ground", progress=progress, stop_after=stop_after,
-                  close=self._close_writer, postfix=lambda r: {"loss": f"{r['total']:.3f}"})
+                  close=self._close_writer, postfix=lambda r: {"loss": f"{r['loss']:.3f}"})
         return self.history
 
     def step_rows(self, step: int) -> np.ndarray:
@@ -346,7 +346,8 @@ class GroundingTrainer:
         terms["total"].backward()
         grad_norm = torch.nn.utils.clip_grad_norm_(list(self.parameters.values()), 1.0)
         self.optimizer.step()
-        return {**{k: float(v.detach()) for k, v in terms.items()}, "lr": lr, "grad_norm": float(grad_norm)}
+        return {"loss": float(terms["total"].detach()), "coverage": float(terms["coverage"].detach()),
+                "position": float(terms["position"].detach()), "lr": lr, "grad_norm": float(grad_norm)}
 
     @torch.no_grad()
     def evaluate(self, rows: GroundingRows, batch: int = 64) -> dict[str, float]:
@@ -389,7 +390,7 @@ class GroundingTrainer:
         self.history.train.append({"step": self.step, "epoch": self.step / self.steps_per_epoch, **record})
         writer = self._tensorboard()
         for name, value in record.items():
-            writer.add_scalar(f"{'loss' if name in ('total', 'coverage', 'position') else 'train'}/{name}", value,
+            writer.add_scalar(f"{'loss' if name in ('loss', 'coverage', 'position') else 'train'}/{name}", value,
                               self.step)
 
     def save(self) -> Path:

@@ -272,3 +272,28 @@ def test_device_is_checked_where_it_is_built(tmp_path, capsys):
             main(["-q", "train", "--device", "cuda", "--out-dir", str(tmp_path / "cli"), "--iterations", "1"])
         err = capsys.readouterr().err
         assert exit_info.value.code == 2 and len(err.strip().splitlines()) == 1 and "no GPU" in err and not (tmp_path / "cli" / "checkpoint.pt").exists()
+
+
+def test_one_critic_pass_gives_torchrl_gae(tmp_path):
+    # The trainer computes the values itself (the next observation of a step within an episode is the
+    # following step's observation) and hands them to GAE; the result is TorchRL's GAE with the critic.
+    from torchrl.collectors import Collector
+    from torchrl.objectives.value import GAE
+
+    trainer = Trainer(TrainConfig(num_envs=8, steps_per_env=40, tensorboard=False, out_dir=str(tmp_path)))
+    with torch.no_grad():
+        for p in trainer.critic_net.parameters():
+            p.add_(0.1 * torch.randn_like(p))  # a critic that is not ~0 everywhere
+    collector = Collector(trainer.env, trainer.actor, frames_per_batch=320, total_frames=320,
+                          auto_register_policy_transforms=False, use_buffers=True)
+    batch = next(iter(collector))
+    collector.shutdown()
+    assert batch["next", "done"].any()  # episode ends inside the batch, where the shortcut must not apply
+    reference, ours = batch.clone(), batch.clone()
+    with torch.no_grad():
+        GAE(gamma=0.99, lmbda=0.95, value_network=trainer.critic, average_gae=False)(reference)
+        trainer._values(ours)
+        trainer.gae(ours)
+    torch.testing.assert_close(ours["advantage"], reference["advantage"], atol=1e-4, rtol=1e-5)
+    torch.testing.assert_close(ours["value_target"], reference["value_target"], atol=1e-4, rtol=1e-5)
+    trainer.close()

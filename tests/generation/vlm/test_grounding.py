@@ -73,7 +73,7 @@ def test_trains_only_the_tower_and_resumes_exactly(small_dataset, vqvae_dir, tmp
     resumed = GroundingTrainer(config(small_dataset, vqvae_dir, tmp_path / "b"), resume=True)
     assert resumed.step == 4
     resumed.train(progress=False)
-    assert [h["total"] for h in straight.history.train] == [h["total"] for h in resumed.history.train]
+    assert [h["loss"] for h in straight.history.train] == [h["loss"] for h in resumed.history.train]
     for name, value in straight.parameters.items():
         assert torch.equal(value, resumed.parameters[name]), name
     assert len(straight.history.eval) == 3 and "target_error_m" in straight.history.eval[-1]
@@ -91,7 +91,7 @@ def test_the_loss_falls_when_fitting_a_few_images(small_dataset, vqvae_dir, tmp_
     trainer = GroundingTrainer(config(small_dataset, vqvae_dir, tmp_path / "fit", epochs=40, lr=3e-3,
                                       max_train_samples=4, batch_size=4, eval_samples=0))
     trainer.train(progress=False)
-    losses = [h["total"] for h in trainer.history.train]
+    losses = [h["loss"] for h in trainer.history.train]
     assert np.mean(losses[-5:]) < 0.5 * np.mean(losses[:5])
 
 
