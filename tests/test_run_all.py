@@ -21,8 +21,9 @@ def load():
 
 def test_every_benchmark_script_is_run():
     run_all = load()
-    scripts = {p.name for p in BENCH.glob("*.py")} - {"run_all.py"}
+    scripts = {p.name for p in BENCH.glob("*.py")} - {"run_all.py"} - run_all.DEVICE_ONLY
     assert {s.script for s in run_all.STEPS} == scripts
+    assert run_all.DEVICE_ONLY <= {p.name for p in BENCH.glob("*.py")}  # no stale exemption
     assert len({s.name for s in run_all.STEPS}) == len(run_all.STEPS)
 
 

@@ -187,7 +187,9 @@ def read_grounding_rows(dataset: str, split: str, sources: tuple[str, ...], gene
             _, grid_h, grid_w = (int(v) for v in grid[0])
             # Segmentation at the size the tower sees (the processor's resize), so tokens cover whole pixels.
             size = (grid_h * patch, grid_w * patch)
-            renderer = renderers.get(size) or renderers.setdefault(size, EgoRenderer(size))
+            if size not in renderers:
+                renderers[size] = EgoRenderer(size)
+            renderer = renderers[size]
             scene = json.loads(row["scene"])
             staged = staged_from_dict(scene)
             origin = Pose2D(**scene["world_from_start"])
