@@ -10,13 +10,49 @@ from __future__ import annotations
 import argparse
 import dataclasses
 from collections.abc import Sequence
-from typing import TypeVar
+from dataclasses import dataclass
+from typing import ClassVar, TypeVar
 
 from agents.torchrl.train import TrainConfig
 
 REFERENCE = TrainConfig()
 MODEL = REFERENCE.model
 Config = TypeVar("Config")
+
+
+@dataclass(frozen=True)
+class PeerPPOConfig:
+    """The PPO settings every peer trainer shares, with ``TrainConfig``'s names and defaults; the
+    subclasses add their budget and output. ``WHOLE_NUMBERS`` names the fields checked to be >= 1."""
+
+    WHOLE_NUMBERS: ClassVar[tuple[str, ...]] = ("num_envs", "steps_per_env", "epochs", "minibatches")
+
+    num_envs: int = REFERENCE.num_envs
+    steps_per_env: int = REFERENCE.steps_per_env  # rollout length per update
+    epochs: int = REFERENCE.epochs
+    minibatches: int = REFERENCE.minibatches
+    learning_rate: float = REFERENCE.learning_rate
+    kl_target: float = REFERENCE.kl_target  # KL-adaptive schedule: lr x1.5 / 1.5 outside [target/2, 2 target]
+    gamma: float = REFERENCE.gamma
+    lam: float = REFERENCE.lam
+    clip: float = REFERENCE.clip
+    entropy: float = REFERENCE.entropy
+    value_coef: float = REFERENCE.value_coef
+    max_grad_norm: float = REFERENCE.max_grad_norm
+    actor_hidden: tuple[int, ...] = MODEL.actor_hidden
+    critic_hidden: tuple[int, ...] = MODEL.critic_hidden
+    init_std: float = MODEL.init_std
+    curriculum: bool = True  # feed the adaptive sampler (False: uniform starts, the w/o A.S. ablation)
+    seed: int = REFERENCE.seed
+    device: str = "cpu"
+
+    def __post_init__(self) -> None:
+        for name in self.WHOLE_NUMBERS:
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise ValueError(f"{name} must be a whole number >= 1, got {value!r}")
+        if not self.actor_hidden or not self.critic_hidden or min(*self.actor_hidden, *self.critic_hidden) < 1:
+            raise ValueError("actor_hidden and critic_hidden must list positive layer sizes")
 
 
 def parse_peer_args(defaults: Config, prog: str, description: str, budget: str,

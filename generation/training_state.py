@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import json
 import os
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -108,3 +109,13 @@ def load_module_state(module: torch.nn.Module, tensors: dict[str, torch.Tensor],
             raise StateError(f"{where}: tensor {key} is {tuple(found[key].shape)} {found[key].dtype}, "
                              f"the config needs {tuple(ref.shape)} {ref.dtype}")
     module.load_state_dict(found)
+
+
+def saved_run_config(out_dir: str | os.PathLike, checkpoint_name: str, state_format: str,
+                     from_dict: Callable[[dict], Any]) -> Any:
+    """The config a run folder's checkpoint stored, rebuilt with ``from_dict``; a bad one is a StateError."""
+    _, meta = load_state(Path(out_dir) / checkpoint_name, state_format)
+    try:
+        return from_dict(meta["config"])
+    except (KeyError, TypeError, ValueError) as error:
+        raise StateError(f"{out_dir}: the checkpoint's config is invalid ({error})") from None

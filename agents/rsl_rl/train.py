@@ -20,12 +20,12 @@ from __future__ import annotations
 import logging
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, ClassVar
 
 import torch
 from rsl_rl.runners import OnPolicyRunner
 
-from agents.peer_config import MODEL, REFERENCE, parse_peer_args
+from agents.peer_config import PeerPPOConfig, parse_peer_args
 from agents.rsl_rl.vec_env import RslRlVecEnv
 from agents.same_step import CurriculumHook
 from zerowbc_envs import TRAINING_ENV_ID
@@ -35,39 +35,18 @@ logger = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)
-class RslRlConfig:
-    """Runner and PPO settings; names and defaults follow ``agents.torchrl.train.TrainConfig``."""
+class RslRlConfig(PeerPPOConfig):
+    """Runner settings on top of the shared PPO ones (:class:`agents.peer_config.PeerPPOConfig`)."""
 
-    num_envs: int = REFERENCE.num_envs
-    steps_per_env: int = REFERENCE.steps_per_env  # rollout length per iteration (rsl_rl's num_steps_per_env)
+    WHOLE_NUMBERS: ClassVar[tuple[str, ...]] = (*PeerPPOConfig.WHOLE_NUMBERS, "iterations", "save_interval")
+
     iterations: int = 1000
-    epochs: int = REFERENCE.epochs
-    minibatches: int = REFERENCE.minibatches
-    learning_rate: float = REFERENCE.learning_rate
-    kl_target: float = REFERENCE.kl_target  # rsl_rl's "adaptive" schedule: lr x1.5 / 1.5 outside [target/2, 2 target]
-    gamma: float = REFERENCE.gamma
-    lam: float = REFERENCE.lam
-    clip: float = REFERENCE.clip
-    entropy: float = REFERENCE.entropy
-    value_coef: float = REFERENCE.value_coef
-    max_grad_norm: float = REFERENCE.max_grad_norm
-    actor_hidden: tuple[int, ...] = MODEL.actor_hidden
-    critic_hidden: tuple[int, ...] = MODEL.critic_hidden
-    init_std: float = MODEL.init_std
     init_at_random_ep_len: bool = True  # spread the first time-outs, so the batch does not reset in lockstep
-    curriculum: bool = True  # feed the adaptive sampler (False: uniform starts, the w/o A.S. ablation)
     save_interval: int = 50  # iterations between checkpoints
     out_dir: str | None = "runs/rsl_rl"  # None: no logs, no checkpoints
-    seed: int = REFERENCE.seed
-    device: str = "cpu"
 
     def __post_init__(self) -> None:
-        for name in ("num_envs", "steps_per_env", "iterations", "epochs", "minibatches", "save_interval"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-                raise ValueError(f"{name} must be a whole number >= 1, got {value!r}")
-        if not self.actor_hidden or not self.critic_hidden or min(*self.actor_hidden, *self.critic_hidden) < 1:
-            raise ValueError("actor_hidden and critic_hidden must list positive layer sizes")
+        super().__post_init__()
         if (self.num_envs * self.steps_per_env) % self.minibatches:
             raise ValueError("num_envs * steps_per_env must be divisible by minibatches")
 

@@ -16,7 +16,7 @@ from __future__ import annotations
 import logging
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, ClassVar
 
 import gymnasium as gym
 import torch
@@ -28,7 +28,7 @@ from skrl.resources.schedulers.torch import KLAdaptiveLR
 from skrl.trainers.torch import SequentialTrainer
 from torch import nn
 
-from agents.peer_config import MODEL, REFERENCE, parse_peer_args
+from agents.peer_config import REFERENCE, PeerPPOConfig, parse_peer_args
 from agents.same_step import CurriculumHook
 from agents.skrl.vec_env import SkrlVecEnv
 from zerowbc_envs import TRAINING_ENV_ID
@@ -74,38 +74,15 @@ class Value(DeterministicMixin, Model):
 
 
 @dataclass(frozen=True)
-class SkrlConfig:
-    """Run and PPO settings; names and defaults follow ``agents.torchrl.train.TrainConfig``."""
+class SkrlConfig(PeerPPOConfig):
+    """skrl's budget, learning-rate bounds and output on top of the shared PPO settings
+    (:class:`agents.peer_config.PeerPPOConfig`)."""
 
-    num_envs: int = REFERENCE.num_envs
-    steps_per_env: int = REFERENCE.steps_per_env  # rollout length per update (skrl's rollouts)
+    WHOLE_NUMBERS: ClassVar[tuple[str, ...]] = (*PeerPPOConfig.WHOLE_NUMBERS, "timesteps")
+
     timesteps: int = 24_000  # env steps per sub-env (skrl's trainer timesteps): 1000 updates
-    epochs: int = REFERENCE.epochs
-    minibatches: int = REFERENCE.minibatches
-    learning_rate: float = REFERENCE.learning_rate
-    kl_target: float = REFERENCE.kl_target
     lr_bounds: tuple[float, float] = REFERENCE.lr_bounds
-    gamma: float = REFERENCE.gamma
-    lam: float = REFERENCE.lam
-    clip: float = REFERENCE.clip
-    entropy: float = REFERENCE.entropy
-    value_coef: float = REFERENCE.value_coef
-    max_grad_norm: float = REFERENCE.max_grad_norm
-    actor_hidden: tuple[int, ...] = MODEL.actor_hidden
-    critic_hidden: tuple[int, ...] = MODEL.critic_hidden
-    init_std: float = MODEL.init_std
-    curriculum: bool = True
     out_dir: str | None = "runs/skrl"  # None: no TensorBoard and no checkpoints
-    seed: int = REFERENCE.seed
-    device: str = "cpu"
-
-    def __post_init__(self) -> None:
-        for name in ("num_envs", "steps_per_env", "timesteps", "epochs", "minibatches"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-                raise ValueError(f"{name} must be a whole number >= 1, got {value!r}")
-        if not self.actor_hidden or not self.critic_hidden or min(*self.actor_hidden, *self.critic_hidden) < 1:
-            raise ValueError("actor_hidden and critic_hidden must list positive layer sizes")
 
     def ppo_cfg(self, env: SkrlVecEnv) -> PPO_CFG:
         """skrl's PPO configuration for ``env`` (the preprocessors are sized from its spaces)."""

@@ -35,6 +35,7 @@ from generation.training_state import (
     load_state,
     optimizer_state,
     save_state,
+    saved_run_config,
 )
 from zerowbc_envs.utils.atomic import atomic_write_text
 
@@ -223,8 +224,5 @@ class EvaluatorTrainer:
 
 
 def saved_config(out_dir: str) -> EvaluatorTrainConfig:
-    _, meta = load_state(Path(out_dir) / CHECKPOINT_NAME, STATE_FORMAT)
-    try:
-        return EvaluatorTrainConfig(**meta["config"])
-    except (KeyError, TypeError, ValueError) as error:
-        raise StateError(f"{out_dir}: the checkpoint's config is invalid ({error})") from None
+    """The config stored in a run folder's checkpoint."""
+    return saved_run_config(out_dir, CHECKPOINT_NAME, STATE_FORMAT, lambda config: EvaluatorTrainConfig(**config))

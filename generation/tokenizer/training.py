@@ -41,6 +41,7 @@ from generation.training_state import (
     load_state,
     optimizer_state,
     save_state,
+    saved_run_config,
 )
 from zerowbc_envs.utils.atomic import atomic_write_text
 
@@ -345,9 +346,5 @@ class TokenizerTrainer:
 
 def saved_config(out_dir: str | os.PathLike) -> TokenizerTrainConfig:
     """The config stored in a run folder's checkpoint."""
-    _, meta = load_state(Path(out_dir) / CHECKPOINT_NAME, STATE_FORMAT)
-    try:
-        return TokenizerTrainConfig.from_dict(meta["config"])
-    except (KeyError, TypeError, ValueError) as error:
-        raise StateError(f"{out_dir}: the checkpoint's config is invalid ({error})") from None
+    return saved_run_config(out_dir, CHECKPOINT_NAME, STATE_FORMAT, TokenizerTrainConfig.from_dict)
 

@@ -42,7 +42,14 @@ import torch
 from torch import nn
 
 from generation.train_loop import run_steps
-from generation.training_state import StateError, load_optimizer_state, load_state, optimizer_state, save_state
+from generation.training_state import (
+    StateError,
+    load_optimizer_state,
+    load_state,
+    optimizer_state,
+    save_state,
+    saved_run_config,
+)
 from generation.vlm.model import MotionGenerator
 from zerowbc_envs.utils.atomic import atomic_write_text
 
@@ -433,8 +440,4 @@ class GroundingTrainer:
 
 def saved_config(out_dir: str | os.PathLike) -> GroundingConfig:
     """The config stored in a grounding run folder's checkpoint."""
-    _, meta = load_state(Path(out_dir) / CHECKPOINT_NAME, STATE_FORMAT)
-    try:
-        return GroundingConfig.from_dict(meta["config"])
-    except (KeyError, TypeError, ValueError) as error:
-        raise StateError(f"{out_dir}: the checkpoint's config is invalid ({error})") from None
+    return saved_run_config(out_dir, CHECKPOINT_NAME, STATE_FORMAT, GroundingConfig.from_dict)

@@ -5,7 +5,6 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -13,7 +12,6 @@ from support.tracking import standing_clip, turning_clip
 
 from agents.cli import main
 from agents.policies import FeedforwardPolicy
-from generation.data.render import EgoRenderer
 from generation.data.samples import to_start_frame
 from generation.data.scene import Pose2D
 from generation.pipeline.closed_loop import ClosedLoopConfig, Planner, render_view, run_closed_loop
@@ -22,24 +20,11 @@ from generation.pipeline.splice import canonical_start, motion_heading, pelvis_x
 from generation.pipeline.tasks import sample_trial
 from generation.pipeline.trial import PipelineConfig
 from generation.pipeline.worlds import PhysicalWorld
-from generation.vlm.model import MotionGenerator
 from zerowbc_envs.motion.clip import G_INTER_LAYOUT
 from zerowbc_envs.tasks.interaction.success import BodyTrack, PropTrack, judge_kinematic
 from zerowbc_envs.utils import rotations as rot
 
-SHIPPED = Path(__file__).resolve().parents[3] / "checkpoints" / "generator_tiny_cpu"
-SHORT = PipelineConfig(hold_s=0.5)
-
-
-@pytest.fixture(scope="module")
-def renderer():
-    with EgoRenderer() as r:
-        yield r
-
-
-@pytest.fixture(scope="module")
-def generator():
-    return MotionGenerator.from_pretrained(SHIPPED)
+SHORT = PipelineConfig(hold_s=0.5)  # renderer and generator: conftest.py
 
 
 def _wrap(angle: float) -> float:

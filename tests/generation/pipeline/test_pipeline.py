@@ -10,24 +10,14 @@ import pytest
 
 from agents.cli import main
 from agents.policies import FeedforwardPolicy
-from generation.data.render import EgoRenderer
 from generation.pipeline.tasks import TASK_SCENES, sample_trial
 from generation.pipeline.trial import NEUTRAL_INSTRUCTION, PipelineConfig, local_generation, run_trial
-from generation.vlm.model import MotionGenerator
 from zerowbc_envs.tasks.interaction.success import TASK_IDS
 
-SHIPPED = Path(__file__).resolve().parents[3] / "checkpoints" / "generator_tiny_cpu"
-
 
 @pytest.fixture(scope="module")
-def renderer():
-    with EgoRenderer() as r:
-        yield r
-
-
-@pytest.fixture(scope="module")
-def generate():
-    return local_generation(MotionGenerator.from_pretrained(SHIPPED))
+def generate(generator):  # renderer and generator: conftest.py
+    return local_generation(generator)
 
 
 @pytest.mark.parametrize("task", TASK_IDS)
