@@ -82,12 +82,12 @@ def vector_env(num_envs: int, steps: int, seed: int, block: int = 5) -> dict[str
     physics = base.core.physics
     physics_time = [0.0]
     thread_time: dict[int, float] = {}
-    step_range, step_all = physics._step_range, physics.step
+    step_envs, step_all = physics._step_envs, physics.step
 
-    def timed_range(envs, ctrl):
+    def timed_envs(envs, ctrl):
         # The step kernel runs on the physics threads right after their chunk: time only the stepping.
         start = time.perf_counter()
-        step_range(envs, ctrl)
+        step_envs(envs, ctrl)
         key = threading.get_ident()
         thread_time[key] = thread_time.get(key, 0.0) + time.perf_counter() - start
 
@@ -104,7 +104,7 @@ def vector_env(num_envs: int, steps: int, seed: int, block: int = 5) -> dict[str
                 single.reset()
         return time.perf_counter() - start
 
-    physics._step_range = timed_range
+    physics._step_envs = timed_envs
     physics.step = timed_physics
     for _ in range(50):
         base.step(base.reference_action())
@@ -129,27 +129,62 @@ def vector_env(num_envs: int, steps: int, seed: int, block: int = 5) -> dict[str
     }
 
 
-def physics_thread_scaling(num_envs: int, steps: int, seed: int) -> float:
-    """Speed-up of raw physics stepping on all cores over one core, interleaved on the same batch."""
+def physics_thread_scaling(num_envs: int, steps: int, seed: int, rounds: int = 20) -> dict[str, float]:
+    """All-core over one-core speed-up of raw physics on the same batch, three ways, interleaved.
+
+    The env's stepper (one GIL-free compiled call per chunk), the Python loop it replaced, and the
+    peer ``mujoco.rollout`` (C++ threads, one reused MjData per thread) from the same states and
+    controls. Each takes ``rounds`` turns of ``steps // rounds`` control steps per thread count; the
+    speed-up is the ratio of the medians of the per-round times.
+    """
+    from mujoco import rollout
+
     from zerowbc_envs.tasks.tracking.config import TrackingEnvConfig
+    from zerowbc_envs.tasks.tracking.physics import BatchedPhysics
 
     env = gym.make_vec(TRACKING_ENV_ID, num_envs=num_envs, vectorization_mode="vector_entry_point",
                        config=TrackingEnvConfig(terminations=dataclasses.replace(TrackingEnvConfig().terminations,
                                                                                  enabled=False)))
     base = env.unwrapped
     base.reset(seed=seed)
-    physics = base.core.physics
-    serial = type(physics)(physics.base_model, num_envs, physics.decimation, num_threads=1)
-    serial.datas, serial.models = physics.datas, physics.models  # the same robots, stepped on one thread
+    source = base.core.physics
+    model, decimation, cores = source.base_model, source.decimation, source.num_threads
     ctrl = base.core.ctrl.copy()
-    times = {"threads": 0.0, "serial": 0.0}
-    for _ in range(steps):
-        for name, stepper in (("threads", physics), ("serial", serial)):
+    spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
+    states = np.empty((num_envs, mujoco.mj_stateSize(model, spec)))
+    for i, data in enumerate(source.datas):
+        mujoco.mj_getState(model, data, states[i], spec)
+    steppers = {"env stepper": BatchedPhysics(model, num_envs, decimation, cores),
+                "python loop": BatchedPhysics(model, num_envs, decimation, cores, native=False)}
+    for physics in steppers.values():
+        for i, data in enumerate(source.datas):
+            physics.set_state(i, data.qpos, data.qvel, ctrl[i])
+    per_round = max(steps // rounds, 1)
+    controls = np.repeat(ctrl[:, None, :], decimation * per_round, axis=1)
+    runners = {threads: rollout.Rollout(nthread=threads) for threads in {1, cores}}
+    scratch = {threads: [mujoco.MjData(model) for _ in range(threads)] for threads in runners}
+    times: dict[tuple[str, int], list[float]] = {}
+    for _ in range(rounds + 1):  # the first round warms up (compilation, caches)
+        for threads in (1, cores):
+            for name, physics in steppers.items():
+                physics.set_num_threads(threads)
+                start = time.perf_counter()
+                for _ in range(per_round):
+                    physics.step(ctrl)
+                times.setdefault((name, threads), []).append(time.perf_counter() - start)
             start = time.perf_counter()
-            stepper.step(ctrl)
-            times[name] += time.perf_counter() - start
+            runners[threads].rollout([model] * num_envs, scratch[threads], states, controls,
+                                     nstep=decimation * per_round)
+            times.setdefault(("mujoco.rollout", threads), []).append(time.perf_counter() - start)
+    for physics in steppers.values():
+        physics.close()
+    for runner in runners.values():
+        runner.close()
     env.close()
-    return times["serial"] / times["threads"]
+    speedup = {name: float(np.median(times[(name, 1)][1:]) / np.median(times[(name, cores)][1:]))
+               for name in ("env stepper", "python loop", "mujoco.rollout")}
+    speedup["cores"] = cores
+    return speedup
 
 
 def typical_scene():
@@ -256,7 +291,8 @@ def main() -> None:
         print(f"| {row['what']} | {row['batch']} | {row['steps_per_s']:.0f} | {row['ratio_to_raw']:.2f} | "
               f"{100 * row['beyond_physics']:.1f}% | {vs} |")
     scaling = physics_thread_scaling(64, args.vector_steps, args.seed)
-    print(f"\nraw physics alone, 64 robots: all-core / one-core speed-up, measured interleaved: {scaling:.2f}")
+    print(f"\nraw physics alone, 64 robots, {scaling.pop('cores')} cores over 1 (medians of interleaved rounds): "
+          + ", ".join(f"{name} {value:.2f}x" for name, value in scaling.items()))
     if args.scene_batch > 0:
         cost = scene_cost(args.scene_batch, args.vector_steps, args.seed)
         empty = cost["empty floor"]["env_steps_per_s"]

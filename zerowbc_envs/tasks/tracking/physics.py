@@ -8,8 +8,9 @@ full ``mj_step`` calls, and ``mj_step1`` again, so observations read sensors of 
 *final* state at the cost of exactly ``decimation`` physics steps. Contact-force
 sensors (acceleration stage) hold the values of the last substep.
 
-MuJoCo releases the GIL inside these calls, so a thread pool steps the
-environments on all cores; the per-environment Python work is a few calls.
+A thread pool steps one contiguous chunk of environments per core. Each chunk is one compiled
+call that holds no GIL (:mod:`native_step`); where MuJoCo's library cannot be located, a Python
+loop over the same calls runs instead (MuJoCo releases the GIL inside them, the glue holds it).
 """
 
 from __future__ import annotations
@@ -23,6 +24,7 @@ import mujoco
 import numpy as np
 
 from zerowbc_envs.robots.g1 import G1Indices
+from zerowbc_envs.tasks.tracking import native_step
 
 # MuJoCo's bad-state warnings: each means it reset the data of a diverging simulation.
 _BAD_STATE = np.array([int(w) for w in (mujoco.mjtWarning.mjWARN_BADQPOS, mujoco.mjtWarning.mjWARN_BADQVEL,
@@ -32,7 +34,8 @@ _BAD_STATE = np.array([int(w) for w in (mujoco.mjtWarning.mjWARN_BADQPOS, mujoco
 class BatchedPhysics:
     """B environments of one compiled G1 model, optionally with per-environment model copies."""
 
-    def __init__(self, model: mujoco.MjModel, num_envs: int, decimation: int, num_threads: int | None = None):
+    def __init__(self, model: mujoco.MjModel, num_envs: int, decimation: int, num_threads: int | None = None,
+                 native: bool = True):
         self.base_model = model
         self.num_envs = num_envs
         self.decimation = decimation
@@ -46,15 +49,30 @@ class BatchedPhysics:
         self.qpos = self.buffer[:, :model.nq]
         self.qvel = self.buffer[:, model.nq:model.nq + model.nv]
         self.sensordata = self.buffer[:, model.nq + model.nv:]
-        threads = num_threads or min(os.cpu_count() or 1, num_envs)
-        self.num_threads = max(1, min(threads, num_envs))
+        self._pool = None
+        self.set_num_threads(num_threads)
+        self._step_chunk_native = native_step.step_chunk_function() if native else None
+        self._addresses = np.stack([native_step.addresses(model, data) for data in self.datas])
+        self._all_envs = np.arange(num_envs)
+
+    def set_num_threads(self, num_threads: int | None) -> None:
+        """Step on ``num_threads`` threads from now on (None: one per core, at most one per environment)."""
+        self.close()
+        threads = num_threads or min(os.cpu_count() or 1, self.num_envs)
+        self.num_threads = max(1, min(threads, self.num_envs))
         self._pool = ThreadPoolExecutor(self.num_threads) if self.num_threads > 1 else None
-        self._bounds = [int(b) for b in np.linspace(0, num_envs, self.num_threads + 1)]
+        self._bounds = [int(b) for b in np.linspace(0, self.num_envs, self.num_threads + 1)]
+
+    @property
+    def native(self) -> bool:
+        """Whether chunks are stepped by the compiled, GIL-free stepper."""
+        return self._step_chunk_native is not None
 
     def own_model(self, env: int) -> mujoco.MjModel:
         """A private copy of the model for environment ``env`` (for domain randomization)."""
         if self.models[env] is self.base_model:
             self.models[env] = copy.copy(self.base_model)  # MjModel's copy is a deep copy
+            self._addresses[env] = native_step.addresses(self.models[env], self.datas[env])
         return self.models[env]
 
     def set_state(self, env: int, qpos: np.ndarray, qvel: np.ndarray, ctrl: np.ndarray,
@@ -96,6 +114,7 @@ class BatchedPhysics:
         runs on the same thread right after its chunk ``lo..hi-1`` is stepped, while that chunk's
         data is still in the core's cache (the step kernel, which releases the GIL, runs there).
         """
+        ctrl = np.ascontiguousarray(ctrl, dtype=np.float64)
         if self._pool is None:
             self._step_chunk(0, self.num_envs, ctrl, active, after_chunk)
         else:
@@ -105,12 +124,20 @@ class BatchedPhysics:
 
     def _step_chunk(self, lo: int, hi: int, ctrl: np.ndarray, active: np.ndarray | None,
                     after_chunk: Callable[[int, int], None] | None) -> None:
-        envs = range(lo, hi) if active is None else lo + np.flatnonzero(active[lo:hi])
-        self._step_range(envs, ctrl)
+        envs = self._all_envs[lo:hi] if active is None else lo + np.flatnonzero(active[lo:hi])
+        self._step_envs(envs, ctrl)
         if after_chunk is not None:
             after_chunk(lo, hi)
 
-    def _step_range(self, envs, ctrl: np.ndarray) -> None:
+    def _step_envs(self, envs: np.ndarray, ctrl: np.ndarray) -> None:
+        if self._step_chunk_native is not None:
+            base = self.base_model
+            self._step_chunk_native(envs, self.decimation - 1, self._addresses, ctrl, self.buffer,
+                                    base.nq, base.nv, base.nsensordata, self.unstable)
+        else:
+            self._step_python(envs, ctrl)
+
+    def _step_python(self, envs: np.ndarray, ctrl: np.ndarray) -> None:
         substeps = self.decimation - 1
         for i in envs:
             model, data = self.models[i], self.datas[i]
