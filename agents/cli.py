@@ -12,9 +12,11 @@ never the reverse.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import dataclasses
 import functools
 import logging
+import os
 import sys
 import time
 from collections.abc import Sequence
@@ -81,11 +83,15 @@ def cmd_train(args: argparse.Namespace) -> int:
             config = TrainConfig(**overrides)
     except (TypeError, ValueError) as error:
         raise env_cli.CLIError(str(error)) from error
-    with RunLock(config.out_dir):
-        for path in clean_temporary_files(config.out_dir):
-            logger.info("removed %s, left by an interrupted write", path.name)
-        check_new_run(config.out_dir, CHECKPOINT_NAME, resume=args.resume, init_from=config.init_from,
-                      force=args.force)
+    # Under torchrun, rank 0 owns the run folder; the others join it once its checks are done
+    # (the Trainer's process-group start waits for rank 0).
+    main_rank = not config.distributed or os.environ.get("RANK", "0") == "0"
+    with RunLock(config.out_dir) if main_rank else contextlib.nullcontext():
+        if main_rank:
+            for path in clean_temporary_files(config.out_dir):
+                logger.info("removed %s, left by an interrupted write", path.name)
+            check_new_run(config.out_dir, CHECKPOINT_NAME, resume=args.resume, init_from=config.init_from,
+                          force=args.force)
         try:
             trainer = Trainer(config, resume=args.resume)
         except ValueError as error:  # a checkpoint that does not fit this run
@@ -94,10 +100,13 @@ def cmd_train(args: argparse.Namespace) -> int:
             trainer.close()
             raise env_cli.CLIError(f"the run in {config.out_dir} is already at iteration {trainer.iteration}; "
                                    f"pass --iterations above it to continue")
-        first, batch = trainer.iteration, config.num_envs * config.steps_per_env
-        print(f"zerowbc train: variant {config.variant} from iteration {first} to {config.iterations}, "
+        first, batch = trainer.iteration, config.num_envs * config.steps_per_env * trainer.group.world_size
+        report = print if main_rank else (lambda *a, **k: None)
+        report(f"zerowbc train: variant {config.variant} from iteration {first} to {config.iterations}, "
               f"{config.num_envs} envs x {config.steps_per_env} steps per iteration, only-positive rewards "
-              f"{'on' if config.clip_negative_rewards else 'off'}, into {config.out_dir}", flush=True)
+              f"{'on' if config.clip_negative_rewards else 'off'}"
+              + (f", on {trainer.group.world_size} ranks" if trainer.group.active else "")
+              + f", into {config.out_dir}", flush=True)
         start = time.perf_counter()
         try:
             trainer.train(progress=not args.quiet)
@@ -107,7 +116,7 @@ def cmd_train(args: argparse.Namespace) -> int:
         finally:
             trainer.close()
     done = trainer.iteration - first
-    print(f"zerowbc train: {done} iteration{'s' if done != 1 else ''} ({done * batch:,} env steps) in "
+    report(f"zerowbc train: {done} iteration{'s' if done != 1 else ''} ({done * batch:,} env steps) in "
           f"{time.perf_counter() - start:.1f} s, now at iteration {trainer.iteration}; checkpoint "
           f"{Path(config.out_dir) / CHECKPOINT_NAME}", flush=True)
     return 0
@@ -171,6 +180,9 @@ def build_parser() -> argparse.ArgumentParser:
                             "resumed run's setting, else on")
     train.add_argument("--device", help="where the networks and the update run: cpu (default), cuda or cuda:N; "
                                         "physics stays on the CPU")
+    train.add_argument("--distributed", action="store_true", default=None,
+                       help="data-parallel under torchrun, e.g. `torchrun --nproc-per-node 2 -m agents.cli train "
+                            "--distributed ...` (gloo on CPU, NCCL with --device cuda); --num-envs is per rank")
     train.add_argument("--lr-bounds", dest="lr_bounds", type=float, nargs=2, metavar=("LOW", "HIGH"),
                        help="range of the KL-adaptive learning rate")
     train.add_argument("--resume", action="store_true", help="continue the run in --out-dir exactly")

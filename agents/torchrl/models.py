@@ -62,7 +62,12 @@ class RunningNorm(nn.Module):
     @torch.no_grad()
     def update(self, x: torch.Tensor) -> None:
         x = x.reshape(-1, x.shape[-1]).to(torch.float64)
-        batch_mean, batch_var, n = x.mean(0), x.var(0, unbiased=False), x.shape[0]
+        self.update_moments(x.mean(0), x.var(0, unbiased=False), x.shape[0])
+
+    @torch.no_grad()
+    def update_moments(self, batch_mean: torch.Tensor, batch_var: torch.Tensor, n: int) -> None:
+        """Fold in a batch given by its mean, population variance and count (float64)."""
+        batch_mean, batch_var = batch_mean.to(self.mean.device), batch_var.to(self.var.device)
         delta = batch_mean - self.mean
         total = self.count + n
         # In place: collectors and exported copies hold references to these buffers.

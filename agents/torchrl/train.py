@@ -14,6 +14,7 @@ import dataclasses
 import json
 import logging
 import math
+import os
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -23,11 +24,12 @@ import torch
 from gymnasium.vector import AutoresetMode
 from tensordict.nn import TensorDictModule
 from torchrl.collectors import Collector
-from torchrl.envs import GymWrapper
+from torchrl.envs import ExplorationType, GymWrapper
 from torchrl.modules import IndependentNormal, ProbabilisticActor, ValueOperator
 from torchrl.objectives import ClipPPOLoss
 from torchrl.objectives.value import GAE
 
+from agents.torchrl import distributed
 from agents.torchrl.checkpoint_io import load_checkpoint, save_checkpoint
 from agents.torchrl.models import Actor, ActorLayout, Critic, ModelConfig
 from zerowbc_envs.curriculum.sampler import CurriculumConfig, CurriculumSampler
@@ -110,6 +112,9 @@ class TrainConfig:
     # Where the networks, the rollout batch and the update live; physics stays on the CPU (MuJoCo's C
     # backend, one thread per core), so a GPU machine trains with its cores stepping and its GPU learning.
     device: str = "cpu"
+    # Data-parallel under torchrun (agents.torchrl.distributed): num_envs is per rank, so an iteration
+    # collects world size x num_envs x steps_per_env steps; rank 0 checkpoints and logs.
+    distributed: bool = False
     tensorboard: bool = True
     model: ModelConfig = field(default_factory=ModelConfig)
 
@@ -248,17 +253,30 @@ class Trainer:
         self.device = torch.device(config.device)
         if self.device.type == "cuda" and not torch.cuda.is_available():
             raise ValueError(f"device {config.device!r} asked for, but torch sees no GPU")
+        self.group = distributed.from_environment(self.device) if config.distributed else distributed.Group()
+        env_config = config.env_config()
+        if self.group.active:
+            # The ranks of one machine share its cores, for physics and for torch alike.
+            cores = max(1, (os.cpu_count() or 1) // self.group.local_world_size)
+            env_config = dataclasses.replace(env_config, num_threads=cores)
+            if not config.torch_threads:
+                torch.set_num_threads(cores)
+            if self.device.type == "cuda":
+                self.device = torch.device("cuda", self.group.local_rank)
         torch.manual_seed(config.seed)
-        self.native = G1InteractiveTrackingVectorEnv(config.num_envs, config.env_config(),
+        self.native = G1InteractiveTrackingVectorEnv(config.num_envs, env_config,
                                                      autoreset_mode=AutoresetMode.DISABLED)
         self.env = GymWrapper(self.native, device=self.device)
-        self.env.set_seed(config.seed)
+        # Sub-env i of rank r is seeded seed + r * num_envs + i: the ranks together step the envs of
+        # one process with world size x num_envs envs.
+        self.env.set_seed(config.seed + self.group.rank * config.num_envs)
         action_dim = self.native.single_action_space.shape[0]
         critic_dim = self.native.single_observation_space["critic"].shape[0]
         self.actor, self.critic, self.actor_net, self.critic_net = build_modules(
             self.native.observation_structure, action_dim, critic_dim, config.model_config(), self.device)
+        # Advantages are standardized per minibatch by the trainer, over all ranks (TorchRL's formula).
         self.loss = ClipPPOLoss(self.actor, self.critic, clip_epsilon=config.clip, entropy_coeff=config.entropy,
-                                critic_coeff=config.value_coef, loss_critic_type="l2", normalize_advantage=True)
+                                critic_coeff=config.value_coef, loss_critic_type="l2", normalize_advantage=False)
         # No value network: _values() writes the values GAE reads (one critic pass instead of two).
         self.gae = GAE(gamma=config.gamma, lmbda=config.lam, value_network=None, average_gae=False)
         # Fused: one kernel for all 1.26 M parameters, 2.6 ms a step against 7.4 for the default on this CPU.
@@ -266,6 +284,8 @@ class Trainer:
         self._actor_outputs: list[tuple[torch.Tensor, torch.Tensor]] = []
         self.actor_net.register_forward_hook(self._keep_actor_outputs)
         self.learning_rate = config.learning_rate
+        # How collection picks actions: sampled (training); DETERMINISTIC takes the mean (tests compare runs).
+        self.exploration = ExplorationType.RANDOM
         curriculum = CurriculumConfig() if config.variant != "wo_as" else CurriculumConfig(adaptive=None)
         self.sampler = CurriculumSampler.from_clips(self.native.core.clips, curriculum)
         self.iteration = 0
@@ -277,6 +297,8 @@ class Trainer:
             self.reconcile_companions()
         elif config.init_from:
             self.warm_start(Path(config.init_from))
+        for module in (self.actor_net, self.critic_net):
+            self.group.broadcast_module(module)
         self.sampler.push_to(self.native)
 
     @property
@@ -307,6 +329,8 @@ class Trainer:
         them from the checkpoint at the next start.
         """
         path = self.out_dir / CHECKPOINT_NAME
+        if not self.group.is_main:  # the ranks hold the same state; one writes it
+            return path
         state = self.state_dict()
         save_checkpoint(state, path)
         save_checkpoint(policy_state(state), self.out_dir / POLICY_NAME)
@@ -315,6 +339,8 @@ class Trainer:
 
     def reconcile_companions(self) -> None:
         """After a resume: make policy.pt and history.json those of the loaded checkpoint."""
+        if not self.group.is_main:
+            return
         policy = self.out_dir / POLICY_NAME
         try:
             stale = load_checkpoint(policy, CHECKPOINT_FORMAT).get("iteration") != self.iteration
@@ -383,10 +409,12 @@ class Trainer:
         frames = cfg.num_envs * cfg.steps_per_env
         collector = Collector(self.env, self.actor, frames_per_batch=frames,
                               total_frames=frames * max(target - self.iteration, 0),
-                              auto_register_policy_transforms=False, use_buffers=True)
+                              auto_register_policy_transforms=False, use_buffers=True,
+                              exploration_type=self.exploration)
+        frames *= self.group.world_size
         bar = None
         interrupt = DeferredInterrupt()
-        if progress:
+        if progress and self.group.is_main:
             from tqdm import tqdm
 
             bar = tqdm(total=target, initial=self.iteration, unit="it")
@@ -410,7 +438,7 @@ class Trainer:
                     self.save()
                 if self.iteration >= target:
                     break
-                if interrupt.requested:
+                if self.group.mean(float(interrupt.requested)) > 0:  # any rank interrupted: all stop together
                     raise TrainingInterrupted(self.iteration, self.save())
         finally:
             interrupt.restore()
@@ -453,13 +481,15 @@ class Trainer:
             order = torch.randperm(flat.shape[0])
             for i in range(cfg.minibatches):
                 minibatch = flat[order[i * size:(i + 1) * size]]
+                minibatch["advantage"] = self.group.standardize(minibatch["advantage"])
                 out = self.loss(minibatch)
                 # rsl_rl's analytic KL between the behaviour Gaussians and those of the loss's own forward
                 # (before this step): read from that forward, not a second one (a seventh of the update).
-                kl = gaussian_kl(minibatch["loc"], minibatch["scale"], *self._actor_outputs.pop())
+                kl = self.group.mean(gaussian_kl(minibatch["loc"], minibatch["scale"], *self._actor_outputs.pop()))
                 loss = out["loss_objective"] + out["loss_critic"] + out["loss_entropy"]
                 self.optimizer.zero_grad()
                 loss.backward()
+                self.group.average_gradients(self.loss.parameters())
                 torch.nn.utils.clip_grad_norm_(self.loss.parameters(), cfg.max_grad_norm)
                 self.optimizer.step()
                 kls.append(kl)
@@ -469,15 +499,15 @@ class Trainer:
                 for group in self.optimizer.param_groups:
                     group["lr"] = self.learning_rate
         # Normalizers change after the update, so that collection and update of one iteration agree.
-        self.actor_net.norm.update(batch["policy"])
-        self.critic_net.norm.update(batch["critic"])
+        self.actor_net.norm.update_moments(*self.group.moments(batch["policy"]))
+        self.critic_net.norm.update_moments(*self.group.moments(batch["critic"]))
         policy_loss, value_loss = np.mean(losses, axis=0)
         return {"reward": float(batch["next", "reward"].mean()), "kl": float(np.mean(kls)),
                 "policy_loss": float(policy_loss), "value_loss": float(value_loss),
                 "action_std": float(self.actor_net.log_std.detach().exp().mean())}
 
     def _feed_curriculum(self) -> dict:
-        episodes = self.native.drain_episodes()
+        episodes = self.group.gather_episodes(self.native.drain_episodes())
         stats: dict = {}
         if episodes:
             metrics = {k: episodes[k] for k in ("mpjpe", "mpjae", "mpjve", "mpipe", "mpive")}
@@ -493,7 +523,7 @@ class Trainer:
         return stats
 
     def _log_scalars(self, stats: dict) -> None:
-        if self._writer is None and self.config.tensorboard:
+        if self._writer is None and self.config.tensorboard and self.group.is_main:
             from torch.utils.tensorboard import SummaryWriter
 
             self._writer = SummaryWriter(str(self.out_dir / "tensorboard"), purge_step=self.iteration)
@@ -508,3 +538,4 @@ class Trainer:
         if self._writer is not None:
             self._writer.close()
         self.env.close()
+        self.group.close()
