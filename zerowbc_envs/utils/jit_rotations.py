@@ -12,6 +12,8 @@ import math
 import numba
 import numpy as np
 
+from zerowbc_envs.utils import numba_cache  # noqa: F401  (before the first cached function: the cache folder)
+
 jit = numba.njit(cache=True, fastmath=False, nogil=True)
 
 

@@ -145,7 +145,7 @@ class TrackingCore:
         self.foot_contact_bodies = np.array([names.index(n) for n in FOOT_CONTACT_BODIES])
         active = self.config.rewards.active()
         dt_scale = self.config.control_dt if self.config.rewards.scale_by_dt else 1.0
-        self.term_weights, self.term_sigmas = reward_terms.weight_vector(active, dt_scale)
+        self.term_weights, self.term_sigmas, self.term_enabled = reward_terms.weight_vector(active, dt_scale)
         self.active_term_columns = {name: reward_terms.KERNEL_TERMS.index(name) for name in active}
         t = self.config.terminations
         self.termination_thresholds = np.array([t.anchor_height, t.anchor_orientation, t.end_effector_height])
@@ -154,7 +154,7 @@ class TrackingCore:
         self.prop_contact_pairs = self.scenes.prop_contact_pairs(self.indices, self.model.nq + self.model.nv)
         self.nominal_params = dr.nominal_params(self.model)
         self._fconst = pack_float_constants(self.default_joint_pos, self.soft_joint_limits, self.term_sigmas,
-                                            self.term_weights, self.termination_thresholds,
+                                            self.term_weights, self.term_enabled, self.termination_thresholds,
                                             self.config.rewards.contact_force_threshold)
         self._actuator_cols = np.asarray(self.indices.actuators, dtype=np.int64)
 

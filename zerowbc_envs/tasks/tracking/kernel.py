@@ -98,7 +98,6 @@ H_N_CONTACT, H_N_UNDESIRED, H_N_CURRENT, H_N_SHORT, H_INC_CURRENT, H_INC_LONG, H
 N_HEADER = 11
 # Output columns after policy and critic: terms, metrics, reward, then flags as 0/1.
 FLAG_NAMES: tuple[str, ...] = ("terminated", "truncated", "clip_end", "time_limit") + term.FAILURE_NAMES
-N_F_DEFAULT, N_F_SOFT, N_F_SIGMA, N_F_WEIGHT = N_J, 2 * N_J, N_TERMS, N_TERMS
 
 
 def pack_int_constants(index: StateIndex, undesired: np.ndarray, feet: np.ndarray, inter: np.ndarray,
@@ -118,8 +117,9 @@ def pack_int_constants(index: StateIndex, undesired: np.ndarray, feet: np.ndarra
 
 
 def pack_float_constants(default_joint_pos: np.ndarray, soft_limits: np.ndarray, sigmas: np.ndarray,
-                         weights: np.ndarray, thresholds: np.ndarray, contact_threshold: float) -> np.ndarray:
-    return np.concatenate((default_joint_pos, soft_limits.reshape(-1), sigmas, weights, thresholds,
+                         weights: np.ndarray, enabled: np.ndarray, thresholds: np.ndarray,
+                         contact_threshold: float) -> np.ndarray:
+    return np.concatenate((default_joint_pos, soft_limits.reshape(-1), sigmas, weights, enabled, thresholds,
                            [contact_threshold])).astype(np.float64)
 
 
@@ -216,11 +216,10 @@ def evaluate_range(lo, hi, state, table, cursor, offsets, action, prev_action, p
     f += N_TERMS
     weights = fconst[f:f + N_TERMS]
     f += N_TERMS
+    enabled = fconst[f:f + N_TERMS]
+    f += N_TERMS
     thresholds = fconst[f:f + 3]
     contact_threshold = fconst[f + 3]
-    # Skip a reward family whose weights are all zero (a config uses one family or the other).
-    use_interaction_terms = np.any(weights[0:8] != 0.0)
-    use_general_terms = np.any(weights[8:14] != 0.0)
 
     policy_dim = obs.PROPRIO_DIM + n_cmd * obs.TARGET_DIM
     critic_dim = policy_dim + obs.CRITIC_EXTRA_DIM
@@ -290,24 +289,16 @@ def evaluate_range(lo, hi, state, table, cursor, offsets, action, prev_action, p
         extra[e:e + params.shape[1]] = params[b]
 
         jr.rotate(root_quat, root_qvel[3:6], ang_w, False)
-        terms = row[c_terms:c_terms + N_TERMS]
-        if use_interaction_terms:
-            rew.interaction_terms(body_pos, body_vel, ang_w, joint_pos, joint_vel, ref, sigmas, terms)
-        else:
-            terms[0:8] = 0.0
-        if use_general_terms:
-            rew.general_terms(body_pos, body_quat, body_vel, body_ang, anchor_rel[0:3 * N_B],
-                              anchor_rel[3 * N_B:9 * N_B], anchor_rel[9 * N_B:12 * N_B],
-                              anchor_rel[12 * N_B:18 * N_B], ref, sigmas, terms, scratch)
-        else:
-            terms[8:14] = 0.0
-        terms[14] = rew.action_rate(action[b], prev_action[b])
-        terms[15] = rew.joint_limit(joint_pos, soft_limits)
         if n_prop_contact > 0:
             rew.remove_prop_contacts(contact, s, prop_contacts, contact_other)
-            terms[16] = rew.undesired_contacts(contact_other, undesired, contact_threshold)
         else:
-            terms[16] = rew.undesired_contacts(contact, undesired, contact_threshold)
+            contact_other[:] = contact
+        inputs = rew.TermInputs(body_pos, body_quat, body_vel, body_ang, ang_w, joint_pos, joint_vel, ref,
+                                anchor_rel[0:3 * N_B], anchor_rel[3 * N_B:9 * N_B], anchor_rel[9 * N_B:12 * N_B],
+                                anchor_rel[12 * N_B:18 * N_B], action[b], prev_action[b], soft_limits,
+                                contact_other, undesired, contact_threshold, scratch)
+        terms = row[c_terms:c_terms + N_TERMS]
+        rew.evaluate_terms(inputs, enabled, sigmas, terms)
         reward = 0.0
         for t in range(N_TERMS):
             reward += weights[t] * terms[t]

@@ -93,8 +93,11 @@ _TRIED = False
 
 
 def step_chunk_function():
-    """The compiled chunk stepper, or None where MuJoCo's library cannot be found (the Python loop runs)."""
+    """The compiled chunk stepper, or None where MuJoCo's library cannot be found or numba's JIT is off
+    (``NUMBA_DISABLE_JIT``); the Python loop runs then."""
     global _STEP_CHUNK, _TRIED
+    if numba.config.DISABLE_JIT:
+        return None
     if not _TRIED:
         _TRIED = True
         _STEP_CHUNK = _compile()

@@ -10,8 +10,14 @@ weights come from the config. Every function handles one environment (numba).
 from __future__ import annotations
 
 import math
+import warnings
+from collections import namedtuple
+from collections.abc import Callable
+from dataclasses import dataclass
 
 import numpy as np
+from numba import literal_unroll
+from numba.core.errors import NumbaExperimentalFeatureWarning
 
 from zerowbc_envs.robots.g1 import INTERACTION_BODIES, INTERACTION_KEYS, TRACKED_BODIES
 from zerowbc_envs.tasks.tracking.reference import REF_COLUMNS
@@ -25,14 +31,6 @@ FEET = (INTERACTION_KEYS.index("left_foot"), INTERACTION_KEYS.index("right_foot"
 ANCHOR = TRACKED_BODIES.index("pelvis")
 N_BODIES = len(TRACKED_BODIES)
 
-# Order of the term columns the step kernel writes; the config refers to terms by these names.
-KERNEL_TERMS: tuple[str, ...] = (
-    "wrist_pos", "wrist_vel", "foot_pos", "foot_vel", "root_pos", "root_ang_vel", "joint_pos", "joint_vel",
-    "anchor_pos", "anchor_ori", "body_pos", "body_ori", "body_lin_vel", "body_ang_vel",
-    "action_rate", "joint_limit", "undesired_contacts",
-)
-PENALTY_TERMS = frozenset({"action_rate", "joint_limit", "undesired_contacts"})
-
 _R_JP = REF_COLUMNS["joint_pos"].start
 _R_JV = REF_COLUMNS["joint_vel"].start
 _R_BP = REF_COLUMNS["body_pos_w"].start
@@ -43,6 +41,42 @@ _R_IP = REF_COLUMNS["inter_pos_w"].start
 _R_IV = REF_COLUMNS["inter_vel_w"].start
 _R_IW = REF_COLUMNS["inter_root_ang_vel_w"].start
 _I_ROOT, _I_LW, _I_RW, _I_LF, _I_RF = (int(i) for i in INTER_IN_TRACKED)
+
+# What every term function reads: one environment's robot state, its reference row and the step's
+# constants, built by the step kernel once per environment. ``*_b`` are anchor-relative (flattened).
+TermInputs = namedtuple("TermInputs", (
+    "body_pos", "body_quat", "body_vel", "body_ang_vel", "root_ang_vel_w", "joint_pos", "joint_vel", "ref",
+    "body_pos_b", "body_ori_b", "ref_pos_b", "ref_ori_b", "action", "prev_action", "soft_limits",
+    "contact_force", "undesired", "contact_threshold", "scratch",
+))
+
+
+@dataclass(frozen=True)
+class RewardTermSpec:
+    """A reward term: its name (the config's key and the info's), its compiled function and its kind.
+
+    ``kernel`` terms return a squared error ``e`` and contribute exp(-e / sigma^2); the others are
+    penalties and contribute their value (a count or a norm). The weight (and sigma) come from the config.
+    """
+
+    name: str
+    function: Callable[[TermInputs], float]
+    kernel: bool
+    family: str  # "interaction" (the paper's), "general" (BeyondMimic's) or "penalty"
+
+
+_SPECS: list[RewardTermSpec] = []
+
+
+def reward_term(family: str, kernel: bool = True):
+    """Declare a reward term: the function's name is the term's name; its column follows the declaration order."""
+
+    def declare(function):
+        compiled = jr.jit(function)
+        _SPECS.append(RewardTermSpec(function.__name__, compiled, kernel, family))
+        return compiled
+
+    return declare
 
 
 @jr.jit
@@ -63,83 +97,154 @@ def pair_error(values: np.ndarray, i: int, j: int, ref: np.ndarray, start: int, 
 
 
 @jr.jit
-def interaction_terms(body_pos: np.ndarray, body_vel: np.ndarray, root_ang_vel_w: np.ndarray,
-                      joint_pos: np.ndarray, joint_vel: np.ndarray, ref: np.ndarray, sigma: np.ndarray,
-                      out: np.ndarray) -> None:
-    """The paper's task table, written to out[0:8] (KERNEL_TERMS order)."""
-    out[0] = exp_kernel(pair_error(body_pos, _I_LW, _I_RW, ref, _R_IP, 1, 2), sigma[0])
-    out[1] = exp_kernel(pair_error(body_vel, _I_LW, _I_RW, ref, _R_IV, 1, 2), sigma[1])
-    out[2] = exp_kernel(pair_error(body_pos, _I_LF, _I_RF, ref, _R_IP, 3, 4), sigma[2])
-    out[3] = exp_kernel(pair_error(body_vel, _I_LF, _I_RF, ref, _R_IV, 3, 4), sigma[3])
-    out[4] = exp_kernel(sq_dist(body_pos[_I_ROOT], ref, _R_IP), sigma[4])
-    out[5] = exp_kernel(sq_dist(root_ang_vel_w, ref, _R_IW), sigma[5])
-    n = joint_pos.shape[0]
-    e_pos = 0.0
-    e_vel = 0.0
-    for j in range(n):
-        e_pos += (joint_pos[j] - ref[_R_JP + j]) ** 2
-        e_vel += (joint_vel[j] - ref[_R_JV + j]) ** 2
-    out[6] = exp_kernel(e_pos / n, sigma[6])
-    out[7] = exp_kernel(e_vel / n, sigma[7])
-
-
-@jr.jit
-def general_terms(body_pos: np.ndarray, body_quat: np.ndarray, body_vel: np.ndarray, body_ang_vel: np.ndarray,
-                  body_pos_b: np.ndarray, body_ori_b: np.ndarray, ref_pos_b: np.ndarray, ref_ori_b: np.ndarray,
-                  ref: np.ndarray, sigma: np.ndarray, out: np.ndarray, scratch: np.ndarray) -> None:
-    """The field's standard tracking terms, written to out[8:14]; ``*_b`` are anchor-relative (flattened).
-
-    ``scratch`` is a work array of at least 8 floats.
-    """
-    out[8] = exp_kernel(sq_dist(body_pos[ANCHOR], ref, _R_BP + 3 * ANCHOR), sigma[8])
-    qa_ref = ref[_R_BQ + 4 * ANCHOR:_R_BQ + 4 * ANCHOR + 4]
-    out[9] = exp_kernel(jr.angle_between(body_quat[ANCHOR], qa_ref) ** 2, sigma[9])
-    e_pos = 0.0
-    e_ori = 0.0
-    e_vel = 0.0
-    e_ang = 0.0
-    q, q_ref = scratch[0:4], scratch[4:8]
-    for n in range(N_BODIES):
-        e_pos += (body_pos_b[3 * n] - ref_pos_b[3 * n]) ** 2 + (body_pos_b[3 * n + 1] - ref_pos_b[3 * n + 1]) ** 2 \
-            + (body_pos_b[3 * n + 2] - ref_pos_b[3 * n + 2]) ** 2
-        jr.quat_conj_mul(body_quat[ANCHOR], body_quat[n], q)
-        jr.quat_conj_mul(qa_ref, ref[_R_BQ + 4 * n:_R_BQ + 4 * n + 4], q_ref)
-        e_ori += jr.angle_between(q, q_ref) ** 2
-        e_vel += sq_dist(body_vel[n], ref, _R_BV + 3 * n)
-        e_ang += sq_dist(body_ang_vel[n], ref, _R_BW + 3 * n)
-    out[10] = exp_kernel(e_pos / N_BODIES, sigma[10])
-    out[11] = exp_kernel(e_ori / N_BODIES, sigma[11])
-    out[12] = exp_kernel(e_vel / N_BODIES, sigma[12])
-    out[13] = exp_kernel(e_ang / N_BODIES, sigma[13])
-
-
-@jr.jit
-def action_rate(action: np.ndarray, prev_action: np.ndarray) -> float:
+def mean_sq_error(values: np.ndarray, ref: np.ndarray, start: int) -> float:
+    """Mean over entries of (values - ref[start:start + n])^2."""
+    n = values.shape[0]
     total = 0.0
-    for j in range(action.shape[0]):
-        total += (action[j] - prev_action[j]) ** 2
+    for j in range(n):
+        total += (values[j] - ref[start + j]) ** 2
+    return total / n
+
+
+# ---------------------------------------------------------------- the paper's task terms (g_inter)
+@reward_term("interaction")
+def wrist_pos(x: TermInputs) -> float:
+    return pair_error(x.body_pos, _I_LW, _I_RW, x.ref, _R_IP, 1, 2)
+
+
+@reward_term("interaction")
+def wrist_vel(x: TermInputs) -> float:
+    return pair_error(x.body_vel, _I_LW, _I_RW, x.ref, _R_IV, 1, 2)
+
+
+@reward_term("interaction")
+def foot_pos(x: TermInputs) -> float:
+    return pair_error(x.body_pos, _I_LF, _I_RF, x.ref, _R_IP, 3, 4)
+
+
+@reward_term("interaction")
+def foot_vel(x: TermInputs) -> float:
+    return pair_error(x.body_vel, _I_LF, _I_RF, x.ref, _R_IV, 3, 4)
+
+
+@reward_term("interaction")
+def root_pos(x: TermInputs) -> float:
+    return sq_dist(x.body_pos[_I_ROOT], x.ref, _R_IP)
+
+
+@reward_term("interaction")
+def root_ang_vel(x: TermInputs) -> float:
+    return sq_dist(x.root_ang_vel_w, x.ref, _R_IW)
+
+
+@reward_term("interaction")
+def joint_pos(x: TermInputs) -> float:
+    return mean_sq_error(x.joint_pos, x.ref, _R_JP)
+
+
+@reward_term("interaction")
+def joint_vel(x: TermInputs) -> float:
+    return mean_sq_error(x.joint_vel, x.ref, _R_JV)
+
+
+# ---------------------------------------------------------------- the field's standard tracking terms
+@reward_term("general")
+def anchor_pos(x: TermInputs) -> float:
+    return sq_dist(x.body_pos[ANCHOR], x.ref, _R_BP + 3 * ANCHOR)
+
+
+@reward_term("general")
+def anchor_ori(x: TermInputs) -> float:
+    return jr.angle_between(x.body_quat[ANCHOR], x.ref[_R_BQ + 4 * ANCHOR:_R_BQ + 4 * ANCHOR + 4]) ** 2
+
+
+@reward_term("general")
+def body_pos(x: TermInputs) -> float:
+    return mean_sq_error(x.body_pos_b, x.ref_pos_b, 0) * 3.0  # mean over bodies of |dp|^2
+
+
+@reward_term("general")
+def body_ori(x: TermInputs) -> float:
+    """Mean over bodies of the squared angle between the anchor-relative orientations."""
+    q, q_ref = x.scratch[0:4], x.scratch[4:8]
+    anchor_ref = x.ref[_R_BQ + 4 * ANCHOR:_R_BQ + 4 * ANCHOR + 4]
+    total = 0.0
+    for n in range(N_BODIES):
+        jr.quat_conj_mul(x.body_quat[ANCHOR], x.body_quat[n], q)
+        jr.quat_conj_mul(anchor_ref, x.ref[_R_BQ + 4 * n:_R_BQ + 4 * n + 4], q_ref)
+        total += jr.angle_between(q, q_ref) ** 2
+    return total / N_BODIES
+
+
+@reward_term("general")
+def body_lin_vel(x: TermInputs) -> float:
+    total = 0.0
+    for n in range(N_BODIES):
+        total += sq_dist(x.body_vel[n], x.ref, _R_BV + 3 * n)
+    return total / N_BODIES
+
+
+@reward_term("general")
+def body_ang_vel(x: TermInputs) -> float:
+    total = 0.0
+    for n in range(N_BODIES):
+        total += sq_dist(x.body_ang_vel[n], x.ref, _R_BW + 3 * n)
+    return total / N_BODIES
+
+
+# ---------------------------------------------------------------- penalties
+@reward_term("penalty", kernel=False)
+def action_rate(x: TermInputs) -> float:
+    total = 0.0
+    for j in range(x.action.shape[0]):
+        total += (x.action[j] - x.prev_action[j]) ** 2
     return total
 
 
-@jr.jit
-def joint_limit(joint_pos: np.ndarray, soft_limits: np.ndarray) -> float:
+@reward_term("penalty", kernel=False)
+def joint_limit(x: TermInputs) -> float:
     """Number of joints outside their soft limits."""
     count = 0.0
-    for j in range(joint_pos.shape[0]):
-        if joint_pos[j] < soft_limits[j, 0] or joint_pos[j] > soft_limits[j, 1]:
+    for j in range(x.joint_pos.shape[0]):
+        if x.joint_pos[j] < x.soft_limits[j, 0] or x.joint_pos[j] > x.soft_limits[j, 1]:
             count += 1.0
     return count
+
+
+@reward_term("penalty", kernel=False)
+def undesired_contacts(x: TermInputs) -> float:
+    """Number of listed bodies whose contact force (less the task's prop contacts) exceeds the threshold."""
+    count = 0.0
+    threshold_sq = x.contact_threshold * x.contact_threshold
+    for i in x.undesired:
+        f = x.contact_force[i]
+        if f[0] * f[0] + f[1] * f[1] + f[2] * f[2] > threshold_sq:
+            count += 1.0
+    return count
+
+
+# Everything below is derived from the declarations above.
+REWARD_TERMS: tuple[RewardTermSpec, ...] = tuple(_SPECS)
+KERNEL_TERMS: tuple[str, ...] = tuple(spec.name for spec in REWARD_TERMS)  # the term columns, in order
+PENALTY_TERMS = frozenset(spec.name for spec in REWARD_TERMS if not spec.kernel)
+_FUNCTIONS = tuple(spec.function for spec in REWARD_TERMS)
+# Unrolling over the compiled term functions types them as first-class functions, which numba calls
+# experimental; the unrolled calls are plain direct calls.
+warnings.filterwarnings("ignore", "First-class function type feature is experimental", NumbaExperimentalFeatureWarning)
+_IS_KERNEL = np.array([spec.kernel for spec in REWARD_TERMS])
 
 
 @jr.jit
-def undesired_contacts(contact_force: np.ndarray, bodies: np.ndarray, threshold: float) -> float:
-    """Number of listed bodies whose net contact force exceeds ``threshold``."""
-    count = 0.0
-    for i in bodies:
-        f = contact_force[i]
-        if f[0] * f[0] + f[1] * f[1] + f[2] * f[2] > threshold * threshold:
-            count += 1.0
-    return count
+def evaluate_terms(x: TermInputs, enabled: np.ndarray, sigmas: np.ndarray, out: np.ndarray) -> None:
+    """Every enabled term's value into ``out`` (KERNEL_TERMS order); disabled terms are 0 and not computed."""
+    i = 0
+    for function in literal_unroll(_FUNCTIONS):
+        if enabled[i] != 0.0:
+            value = function(x)
+            out[i] = exp_kernel(value, sigmas[i]) if _IS_KERNEL[i] else value
+        else:
+            out[i] = 0.0
+        i += 1
 
 
 @jr.jit
@@ -161,14 +266,16 @@ def soft_limits(limits: np.ndarray, factor: float) -> np.ndarray:
     return np.concatenate((centre - half, centre + half), axis=1)
 
 
-def weight_vector(terms: dict, dt_scale: float) -> tuple[np.ndarray, np.ndarray]:
-    """(weights * dt_scale, sigmas) over KERNEL_TERMS; inactive terms get weight 0."""
+def weight_vector(terms: dict, dt_scale: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(weights * dt_scale, sigmas, enabled as 0/1) over KERNEL_TERMS; terms not in ``terms`` are disabled."""
     weights = np.zeros(len(KERNEL_TERMS))
     sigmas = np.ones(len(KERNEL_TERMS))
+    enabled = np.zeros(len(KERNEL_TERMS))
     for i, name in enumerate(KERNEL_TERMS):
         term = terms.get(name)
         if term is not None:
             weights[i] = term.weight * dt_scale
+            enabled[i] = 1.0
             if term.sigma is not None:
                 sigmas[i] = term.sigma
-    return weights, sigmas
+    return weights, sigmas, enabled
