@@ -8,9 +8,13 @@ Measured side by side in one run, on the same states:
 4. the cost of scenes: the same clips on the empty floor and with a typical scene (a sofa, a
    chair, a box and a ball around the robot, from the prop pool), with and without the robot-prop
    contact sensors of the undesired-contacts term, stepped in alternating blocks; and the cost of
-   a reset that changes the scene (props resized on the sub-environment's model, mj_setConst).
+   a reset that changes the scene (props resized on the sub-environment's model, mj_setConst);
+5. with ``--warp``: the MuJoCo Warp physics (``TrackingEnvConfig(backend="warp")``) against the C
+   stepper at the same batch, from the same states and controls, interleaved. On warp's "cpu"
+   device this is the correctness path (float32 kernels run one thread at a time), not a speed path.
 
-Run: ``python benchmarks/throughput.py [--steps 2000] [--batch-sizes 1 8 32 64 128] [--scene-batch 32]``.
+Run: ``python benchmarks/throughput.py [--steps 2000] [--batch-sizes 1 8 32 64 128] [--scene-batch 32]
+[--warp [--warp-batch 32] [--warp-device cpu]]``.
 Prints a markdown table; ``--csv PATH`` also writes the rows.
 """
 
@@ -187,6 +191,48 @@ def physics_thread_scaling(num_envs: int, steps: int, seed: int, rounds: int = 2
     return speedup
 
 
+def warp_physics(num_envs: int, steps: int, seed: int, device: str = "cpu", rounds: int = 5) -> dict[str, float]:
+    """Env steps/s of the physics alone, C MuJoCo (all cores) against MuJoCo Warp on ``device``, and their gap.
+
+    Both start every round from the same reset states and step the same controls; each takes ``rounds``
+    turns of ``steps // rounds`` control steps (after one untimed round that compiles warp's kernels), and
+    steps/s come from the medians of the per-round times. ``qpos_gap`` is the largest qpos difference
+    between the two at the end of a round.
+    """
+    from zerowbc_envs.tasks.tracking.physics import BatchedPhysics
+    from zerowbc_envs.tasks.tracking.warp_physics import WarpPhysics
+
+    env = gym.make_vec(TRACKING_ENV_ID, num_envs=num_envs, vectorization_mode="vector_entry_point")
+    base = env.unwrapped
+    base.reset(seed=seed)
+    source = base.core.physics
+    model, decimation = source.base_model, source.decimation
+    ctrl = base.core.ctrl.copy()
+    states = [(data.qpos.copy(), data.qvel.copy()) for data in source.datas]
+    steppers = {"C MuJoCo": BatchedPhysics(model, num_envs, decimation, source.num_threads),
+                "MuJoCo Warp": WarpPhysics(model, num_envs, decimation, source.num_threads, device=device)}
+    per_round = max(steps // rounds, 1)
+    times: dict[str, list[float]] = {name: [] for name in steppers}
+    gap = 0.0
+    for _ in range(rounds + 1):  # the first round compiles and warms up
+        for name, physics in steppers.items():
+            for i, (qpos, qvel) in enumerate(states):
+                physics.set_state(i, qpos, qvel, ctrl[i])
+            start = time.perf_counter()
+            for _ in range(per_round):
+                physics.step(ctrl)
+            times[name].append(time.perf_counter() - start)
+        gap = max(gap, float(np.abs(steppers["C MuJoCo"].qpos - steppers["MuJoCo Warp"].qpos).max()))
+    threads = steppers["C MuJoCo"].num_threads
+    for physics in steppers.values():
+        physics.close()
+    env.close()
+    rate = {name: num_envs * per_round / float(np.median(t[1:])) for name, t in times.items()}
+    return {"c_steps_per_s": rate["C MuJoCo"], "warp_steps_per_s": rate["MuJoCo Warp"],
+            "warp_over_c": rate["MuJoCo Warp"] / rate["C MuJoCo"], "qpos_gap": gap, "c_threads": threads,
+            "control_steps": per_round * rounds}
+
+
 def typical_scene():
     """Props around the origin as the egocentric dataset places them: a sofa behind, a chair to the
     side, a box and a ball ahead (near enough that some clips touch them)."""
@@ -257,6 +303,9 @@ def main() -> None:
     parser.add_argument("--vector-steps", type=int, default=100, help="control steps per vector batch size")
     parser.add_argument("--batch-sizes", type=int, nargs="+", default=[8, 32, 64, 128])
     parser.add_argument("--scene-batch", type=int, default=32, help="batch size of the scene-cost rows (0: skip)")
+    parser.add_argument("--warp", action="store_true", help="also compare the MuJoCo Warp physics with C MuJoCo's")
+    parser.add_argument("--warp-batch", type=int, default=32, help="batch size of the warp comparison")
+    parser.add_argument("--warp-device", type=str, default="cpu", help="warp device: cpu, cuda or cuda:N")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--csv", type=str, default=None)
     args = parser.parse_args()
@@ -305,6 +354,12 @@ def main() -> None:
                       f"{row['env_steps_per_s'] / empty:.2f} |")
         print(f"\nreset per sub-environment: {cost['reset, scene change']['reset_us']:.0f} us when the scene changes "
               f"(props resized, mj_setConst), {cost['reset, same scene']['reset_us']:.0f} us when it stays")
+    if args.warp:
+        warp = warp_physics(args.warp_batch, args.vector_steps, args.seed, args.warp_device)
+        print(f"\nphysics alone, {args.warp_batch} robots, {warp['control_steps']} control steps (medians of "
+              f"interleaved rounds): C MuJoCo ({warp['c_threads']} threads) {warp['c_steps_per_s']:.0f} env steps/s, "
+              f"MuJoCo Warp on {args.warp_device} {warp['warp_steps_per_s']:.0f} env steps/s, warp / C = "
+              f"{warp['warp_over_c']:.4f}; largest qpos gap after a round {warp['qpos_gap']:.1e}")
     if args.csv:
         with open(args.csv, "w", newline="") as handle:
             writer = csv.DictWriter(handle, fieldnames=list(rows[-1]))

@@ -32,7 +32,7 @@ have_hash="$(cat "$HASH_FILE" 2>/dev/null || true)"
 
 installed() {
     # Run outside the repo so that the source tree on sys.path cannot stand in for the installed package.
-    (cd / && "$VENV_PY" -c "import zerowbc_envs, torch, torchrl, stable_baselines3, rsl_rl, skrl, numba, datasets, transformers, fastapi, sys
+    (cd / && "$VENV_PY" -c "import zerowbc_envs, torch, torchrl, stable_baselines3, rsl_rl, skrl, numba, datasets, transformers, fastapi, mujoco_warp, sys
 sys.exit(zerowbc_envs.__file__ != sys.argv[1])" "$ROOT/zerowbc_envs/__init__.py") >/dev/null 2>&1 \
         && [[ -x "$VENV/bin/zerowbc" ]]
 }
@@ -47,12 +47,12 @@ log "upgrading pip"
 "$VENV_PY" -m pip install --quiet --upgrade pip
 log "installing $TORCH_SPEC"
 "$VENV_PY" -m pip install --quiet "$TORCH_SPEC"
-log "installing zerowbc (editable, extras rl,rsl_rl,skrl,test,generation,serve)"
+log "installing zerowbc (editable, extras rl,rsl_rl,skrl,test,generation,serve,warp)"
 # torch stays pinned so that no dependency can swap in another build.
-"$VENV_PY" -m pip install --quiet -e ".[rl,rsl_rl,skrl,test,generation,serve]" "$TORCH_SPEC"
+"$VENV_PY" -m pip install --quiet -e ".[rl,rsl_rl,skrl,test,generation,serve,warp]" "$TORCH_SPEC"
 
 if ! installed; then
-    log "the installed environment does not import (zerowbc_envs, torch, torchrl, stable_baselines3, rsl_rl, skrl, numba, datasets, transformers, fastapi)"
+    log "the installed environment does not import (zerowbc_envs, torch, torchrl, stable_baselines3, rsl_rl, skrl, numba, datasets, transformers, fastapi, mujoco_warp)"
     exit 1
 fi
 echo "$want_hash" > "$HASH_FILE"

@@ -8,7 +8,9 @@ The reward table *is* the config (mjlab style): each term maps to a :class:`Rewa
 from __future__ import annotations
 
 import dataclasses
+import importlib.util
 import math
+import re
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field
 from typing import Any
@@ -276,6 +278,9 @@ class SceneConfig:
 
 
 INFO_FORMATS = ("nested", "flat")
+# "mujoco": C MuJoCo, one MjData per environment on the host's cores; "warp": MuJoCo Warp, one world per
+# environment on ``warp_device`` (float32; zerowbc_envs.tasks.tracking.warp_physics says what differs).
+BACKENDS = ("mujoco", "warp")
 
 
 @dataclass(frozen=True)
@@ -302,10 +307,13 @@ class TrackingEnvConfig:
     # "nested": info["reward_terms"]["foot_pos"], ...; "flat": info["reward_terms.foot_pos"], numbers only
     # (no clip name, no termination name), the layout TorchRL's GymEnv info reader takes.
     info_format: str = "nested"
+    backend: str = "mujoco"  # the physics: one of BACKENDS
+    warp_device: str = "cpu"  # backend="warp": the warp device, "cpu", "cuda" or "cuda:N"
 
     def __post_init__(self) -> None:
         if self.info_format not in INFO_FORMATS:
             raise ValueError(f"info_format must be one of {INFO_FORMATS}, got {self.info_format!r}")
+        self._check_backend()
         if self.decimation < 1:
             raise ValueError(f"decimation must be >= 1, got {self.decimation}")
         if self.episode_length_s <= 0:
@@ -323,6 +331,21 @@ class TrackingEnvConfig:
             raise ValueError(f"action_clip must be a positive number or None, got {self.action_clip}")
         if not math.isfinite(self.episode_length_s):
             raise ValueError(f"episode_length_s must be finite, got {self.episode_length_s}")
+
+    def _check_backend(self) -> None:
+        if self.backend not in BACKENDS:
+            raise ValueError(f"backend must be one of {BACKENDS}, got {self.backend!r}")
+        if not (isinstance(self.warp_device, str) and re.fullmatch(r"cpu|cuda(:\d+)?", self.warp_device)):
+            raise ValueError(f"warp_device must be 'cpu', 'cuda' or 'cuda:N', got {self.warp_device!r}")
+        if self.backend != "warp":
+            return
+        if importlib.util.find_spec("mujoco_warp") is None:
+            raise ImportError("backend='warp' needs MuJoCo Warp: pip install -e .[warp]")
+        if self.scene.pool:
+            # Pool props are compiled in (even with scenes off), resized per environment and placed as mocap
+            # bodies: none of it is batched on warp.
+            raise ValueError(f"backend='warp' simulates the G1 on the empty floor only, got scene.pool="
+                             f"{self.scene.pool}; use backend='mujoco' for scenes with props")
 
     @classmethod
     def for_training(cls, **changes: Any) -> TrackingEnvConfig:

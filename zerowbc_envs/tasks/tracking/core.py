@@ -116,7 +116,16 @@ class TrackingCore:
         # The G1, plus the prop pool when some clip names a scene (the empty-floor model otherwise).
         self.scenes = TaskScenes(config, self.clips)
         self.model = self.scenes.model
-        self.physics = BatchedPhysics(self.model, num_envs, config.decimation, config.num_threads)
+        if config.backend == "warp":
+            if self.scenes.active:
+                raise ValueError("backend='warp' runs clips without scenes only: these clips name props, whose "
+                                 "per-environment geometry the warp backend does not batch; use backend='mujoco'")
+            from zerowbc_envs.tasks.tracking.warp_physics import WarpPhysics  # imports warp: only when asked for
+
+            self.physics = WarpPhysics(self.model, num_envs, config.decimation, config.num_threads,
+                                       device=config.warp_device)
+        else:
+            self.physics = BatchedPhysics(self.model, num_envs, config.decimation, config.num_threads)
         if self.scenes.active:
             for i in range(num_envs):  # each sub-environment resizes its own props; made once, kept for good
                 self.physics.own_model(i)
