@@ -478,9 +478,10 @@ class Trainer:
         size = flat.shape[0] // cfg.minibatches
         kls, losses = [], []
         for _ in range(cfg.epochs):
-            order = torch.randperm(flat.shape[0])
+            # One gather per epoch; the minibatches are slices of it (a gather per minibatch cost 2 %).
+            shuffled = flat[torch.randperm(flat.shape[0])]
             for i in range(cfg.minibatches):
-                minibatch = flat[order[i * size:(i + 1) * size]]
+                minibatch = shuffled[i * size:(i + 1) * size]
                 minibatch["advantage"] = self.group.standardize(minibatch["advantage"])
                 out = self.loss(minibatch)
                 # rsl_rl's analytic KL between the behaviour Gaussians and those of the loss's own forward
