@@ -31,6 +31,14 @@ _BAD_STATE = np.array([int(w) for w in (mujoco.mjtWarning.mjWARN_BADQPOS, mujoco
                                         mujoco.mjtWarning.mjWARN_BADQACC)])
 
 
+def chunk_pool(num_threads: int | None, num_envs: int) -> tuple[int, ThreadPoolExecutor | None, list[int]]:
+    """Threads (None: one per core, at most one per environment), their pool (None for one) and the
+    bounds of one contiguous chunk of environments per thread."""
+    threads = max(1, min(num_threads or os.cpu_count() or 1, num_envs))
+    pool = ThreadPoolExecutor(threads) if threads > 1 else None
+    return threads, pool, [int(b) for b in np.linspace(0, num_envs, threads + 1)]
+
+
 class BatchedPhysics:
     """B environments of one compiled G1 model, optionally with per-environment model copies."""
 
@@ -58,10 +66,7 @@ class BatchedPhysics:
     def set_num_threads(self, num_threads: int | None) -> None:
         """Step on ``num_threads`` threads from now on (None: one per core, at most one per environment)."""
         self.close()
-        threads = num_threads or min(os.cpu_count() or 1, self.num_envs)
-        self.num_threads = max(1, min(threads, self.num_envs))
-        self._pool = ThreadPoolExecutor(self.num_threads) if self.num_threads > 1 else None
-        self._bounds = [int(b) for b in np.linspace(0, self.num_envs, self.num_threads + 1)]
+        self.num_threads, self._pool, self._bounds = chunk_pool(num_threads, self.num_envs)
 
     @property
     def native(self) -> bool:

@@ -56,9 +56,7 @@ from __future__ import annotations
 
 import copy
 import logging
-import os
 from collections.abc import Callable, Sequence
-from concurrent.futures import ThreadPoolExecutor
 
 import mujoco
 import mujoco_warp as mjw
@@ -66,6 +64,7 @@ import numpy as np
 import warp as wp
 
 from zerowbc_envs.robots.g1 import G1Indices
+from zerowbc_envs.tasks.tracking.physics import chunk_pool
 
 logger = logging.getLogger(__name__)
 
@@ -238,10 +237,7 @@ class WarpPhysics:
     def set_num_threads(self, num_threads: int | None) -> None:
         """Threads that run ``step``'s ``after_chunk`` on chunks of the batch (None: one per core)."""
         self.close()
-        threads = num_threads or min(os.cpu_count() or 1, self.num_envs)
-        self.num_threads = max(1, min(threads, self.num_envs))
-        self._pool = ThreadPoolExecutor(self.num_threads) if self.num_threads > 1 else None
-        self._bounds = [int(b) for b in np.linspace(0, self.num_envs, self.num_threads + 1)]
+        self.num_threads, self._pool, self._bounds = chunk_pool(num_threads, self.num_envs)
 
     def own_model(self, env: int) -> mujoco.MjModel:
         """A private host copy of the model for environment ``env`` (domain randomization); its
