@@ -1,7 +1,7 @@
 """Asymmetric PPO for the interactive tracker, assembled from TorchRL's parts.
 
 One readable loop (CleanRL style) over TorchRL components: the project's native vector env
-behind TorchRL's ``GymWrapper`` (autoreset disabled, TorchRL resets finished envs), a
+as a TorchRL env (:class:`~agents.torchrl.tracking_env.TrackingTorchEnv`: TorchRL resets finished envs), a
 ``Collector``, ``GAE`` and ``ClipPPOLoss`` whose critic reads the privileged ``critic`` key while
 the actor reads ``policy``. Truncations bootstrap (GAE stops only at ``terminated``). The
 learning rate adapts to the measured KL; the curriculum sampler is fed the finished episodes
@@ -21,10 +21,9 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from gymnasium.vector import AutoresetMode
 from tensordict.nn import TensorDictModule
 from torchrl.collectors import Collector
-from torchrl.envs import ExplorationType, GymWrapper
+from torchrl.envs import ExplorationType
 from torchrl.modules import IndependentNormal, ProbabilisticActor, ValueOperator
 from torchrl.objectives import ClipPPOLoss
 from torchrl.objectives.value import GAE
@@ -32,13 +31,13 @@ from torchrl.objectives.value import GAE
 from agents.torchrl import distributed
 from agents.torchrl.checkpoint_io import load_checkpoint, save_checkpoint
 from agents.torchrl.models import Actor, ActorLayout, Critic, ModelConfig
+from agents.torchrl.tracking_env import TrackingTorchEnv
 from zerowbc_envs.curriculum.sampler import CurriculumConfig, CurriculumSampler
 from zerowbc_envs.tasks.tracking.config import (
     MAX_RESET_NOISE_SCALE,
     TrackingEnvConfig,
     ablation,
 )
-from zerowbc_envs.tasks.tracking.vector_env import G1InteractiveTrackingVectorEnv
 from zerowbc_envs.utils.atomic import atomic_write_text
 from zerowbc_envs.utils.run_dir import DeferredInterrupt
 
@@ -264,9 +263,8 @@ class Trainer:
             if self.device.type == "cuda":
                 self.device = torch.device("cuda", self.group.local_rank)
         torch.manual_seed(config.seed)
-        self.native = G1InteractiveTrackingVectorEnv(config.num_envs, env_config,
-                                                     autoreset_mode=AutoresetMode.DISABLED)
-        self.env = GymWrapper(self.native, device=self.device)
+        self.env = TrackingTorchEnv(config.num_envs, env_config, device=self.device)
+        self.native = self.env.native
         # Sub-env i of rank r is seeded seed + r * num_envs + i: the ranks together step the envs of
         # one process with world size x num_envs envs.
         self.env.set_seed(config.seed + self.group.rank * config.num_envs)
