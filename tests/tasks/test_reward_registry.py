@@ -102,3 +102,22 @@ def test_adding_a_term_takes_one_function_and_one_config_entry(tmp_path, jit):
         assert a["term"] > 0
         # Same seed and actions: the only difference in reward is the new term's weighted value.
         assert a["reward"] - b["reward"] == pytest.approx(-2.0 * a["dt"] * a["term"], rel=1e-6, abs=1e-12)
+
+
+def test_failures_are_declared_once_and_read_their_thresholds_by_name():
+    from zerowbc_envs.tasks.tracking import terminations
+    from zerowbc_envs.tasks.tracking.config import TerminationConfig
+    from zerowbc_envs.tasks.tracking.kernel import FLAG_NAMES
+
+    names = terminations.KERNEL_FAILURE_NAMES
+    assert names == ("anchor_height", "anchor_orientation", "end_effector_height")
+    assert terminations.FAILURE_NAMES == (*names, "physics_unstable")
+    assert FLAG_NAMES[-len(terminations.FAILURE_NAMES):] == terminations.FAILURE_NAMES
+    config = TerminationConfig(anchor_height=0.3, anchor_orientation=0.7, end_effector_height=0.2)
+    assert terminations.threshold_vector(config).tolist() == [0.3, 0.7, 0.2]
+
+    class Partial:  # a config without the threshold of one declared failure
+        anchor_height = anchor_orientation = 1.0
+
+    with pytest.raises(ValueError, match="no threshold for the declared failures \\['end_effector_height'\\]"):
+        terminations.threshold_vector(Partial())

@@ -157,7 +157,7 @@ class TrackingCore:
         self.term_weights, self.term_sigmas, self.term_enabled = reward_terms.weight_vector(active, dt_scale)
         self.active_term_columns = {name: reward_terms.KERNEL_TERMS.index(name) for name in active}
         t = self.config.terminations
-        self.termination_thresholds = np.array([t.anchor_height, t.anchor_orientation, t.end_effector_height])
+        self.termination_thresholds = term_terms.threshold_vector(t)
         self.max_episode_steps = self.config.max_episode_steps
         self.state_index = StateIndex.from_indices(self.indices, self.model.nq, self.model.nv)
         self.prop_contact_pairs = self.scenes.prop_contact_pairs(self.indices, self.model.nq + self.model.nv)

@@ -18,6 +18,7 @@ from zerowbc_envs.tasks.tracking import observations as obs
 from zerowbc_envs.tasks.tracking import rewards as rew
 from zerowbc_envs.tasks.tracking import terminations as term
 from zerowbc_envs.tasks.tracking.reference import REF_COLUMNS
+from zerowbc_envs.tasks.tracking.term_inputs import TermInputs
 from zerowbc_envs.utils import jit_rotations as jr
 
 # numba's OpenMP layer keeps its threads spinning after a parallel region, which steals the cores
@@ -97,7 +98,11 @@ H_N_CONTACT, H_N_UNDESIRED, H_N_CURRENT, H_N_SHORT, H_INC_CURRENT, H_INC_LONG, H
     H_MAX_STEPS, H_CLIP_NEGATIVE, H_N_PROP_CONTACT = range(11)
 N_HEADER = 11
 # Output columns after policy and critic: terms, metrics, reward, then flags as 0/1.
-FLAG_NAMES: tuple[str, ...] = ("terminated", "truncated", "clip_end", "time_limit") + term.FAILURE_NAMES
+FLAG_NAMES: tuple[str, ...] = ("terminated", "truncated", *term.TIME_OUT_NAMES, *term.FAILURE_NAMES)
+F_TERMINATED, F_TRUNCATED, F_CLIP_END, F_TIME_LIMIT = (FLAG_NAMES.index(n) for n in ("terminated", "truncated",
+                                                                                     "clip_end", "time_limit"))
+F_FAILURES = FLAG_NAMES.index(term.KERNEL_FAILURE_NAMES[0])
+N_FLAGS = len(FLAG_NAMES)
 
 
 def pack_int_constants(index: StateIndex, undesired: np.ndarray, feet: np.ndarray, inter: np.ndarray,
@@ -218,8 +223,8 @@ def evaluate_range(lo, hi, state, table, cursor, offsets, action, prev_action, p
     f += N_TERMS
     enabled = fconst[f:f + N_TERMS]
     f += N_TERMS
-    thresholds = fconst[f:f + 3]
-    contact_threshold = fconst[f + 3]
+    thresholds = fconst[f:f + term.KERNEL_FAILURES]
+    contact_threshold = fconst[f + term.KERNEL_FAILURES]
 
     policy_dim = obs.PROPRIO_DIM + n_cmd * obs.TARGET_DIM
     critic_dim = policy_dim + obs.CRITIC_EXTRA_DIM
@@ -293,7 +298,7 @@ def evaluate_range(lo, hi, state, table, cursor, offsets, action, prev_action, p
             rew.remove_prop_contacts(contact, s, prop_contacts, contact_other)
         else:
             contact_other[:] = contact
-        inputs = rew.TermInputs(body_pos, body_quat, body_vel, body_ang, ang_w, joint_pos, joint_vel, ref,
+        inputs = TermInputs(body_pos, body_quat, body_vel, body_ang, ang_w, joint_pos, joint_vel, ref,
                                 anchor_rel[0:3 * N_B], anchor_rel[3 * N_B:9 * N_B], anchor_rel[9 * N_B:12 * N_B],
                                 anchor_rel[12 * N_B:18 * N_B], action[b], prev_action[b], soft_limits,
                                 contact_other, undesired, contact_threshold, scratch)
@@ -304,16 +309,18 @@ def evaluate_range(lo, hi, state, table, cursor, offsets, action, prev_action, p
             reward += weights[t] * terms[t]
         row[c_reward] = max(reward, 0.0) if clip_negative else reward
 
-        fail_h = terminate and term.anchor_height_error(body_pos, ref) > thresholds[0]
-        fail_o = terminate and term.anchor_orientation_error(body_quat, ref) > thresholds[1]
-        fail_e = terminate and term.end_effector_height_error(body_pos, ref) > thresholds[2]
-        terminated = fail_h or fail_o or fail_e
+        flags = row[c_flags:c_flags + N_FLAGS]
+        failures = flags[F_FAILURES:F_FAILURES + term.KERNEL_FAILURES]
+        if terminate:
+            terminated = term.evaluate_failures(inputs, thresholds, failures)
+        else:
+            terminated = False
+            failures[:] = 0.0
         clip_end = first + frame >= last
         time_limit = step >= max_steps
-        flags = row[c_flags:c_flags + 7]
-        flags[0] = terminated
-        flags[1] = (clip_end or time_limit) and not terminated
-        flags[2], flags[3], flags[4], flags[5], flags[6] = clip_end, time_limit, fail_h, fail_o, fail_e
+        flags[F_TERMINATED] = terminated
+        flags[F_TRUNCATED] = (clip_end or time_limit) and not terminated
+        flags[F_CLIP_END], flags[F_TIME_LIMIT] = clip_end, time_limit
 
         metrics = row[c_metrics:c_metrics + 5]
         _metrics(body_pos, joint_pos, joint_vel, body_vel, ref, inter, metrics)

@@ -10,17 +10,15 @@ weights come from the config. Every function handles one environment (numba).
 from __future__ import annotations
 
 import math
-import warnings
-from collections import namedtuple
 from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 from numba import literal_unroll
-from numba.core.errors import NumbaExperimentalFeatureWarning
 
 from zerowbc_envs.robots.g1 import INTERACTION_BODIES, INTERACTION_KEYS, TRACKED_BODIES
 from zerowbc_envs.tasks.tracking.reference import REF_COLUMNS
+from zerowbc_envs.tasks.tracking.term_inputs import TermInputs
 from zerowbc_envs.utils import jit_rotations as jr
 
 # Where the interaction bodies sit among the tracked bodies, and which g_inter rows are which.
@@ -41,15 +39,6 @@ _R_IP = REF_COLUMNS["inter_pos_w"].start
 _R_IV = REF_COLUMNS["inter_vel_w"].start
 _R_IW = REF_COLUMNS["inter_root_ang_vel_w"].start
 _I_ROOT, _I_LW, _I_RW, _I_LF, _I_RF = (int(i) for i in INTER_IN_TRACKED)
-
-# What every term function reads: one environment's robot state, its reference row and the step's
-# constants, built by the step kernel once per environment. ``*_b`` are anchor-relative (flattened).
-TermInputs = namedtuple("TermInputs", (
-    "body_pos", "body_quat", "body_vel", "body_ang_vel", "root_ang_vel_w", "joint_pos", "joint_vel", "ref",
-    "body_pos_b", "body_ori_b", "ref_pos_b", "ref_ori_b", "action", "prev_action", "soft_limits",
-    "contact_force", "undesired", "contact_threshold", "scratch",
-))
-
 
 @dataclass(frozen=True)
 class RewardTermSpec:
@@ -228,9 +217,6 @@ REWARD_TERMS: tuple[RewardTermSpec, ...] = tuple(_SPECS)
 KERNEL_TERMS: tuple[str, ...] = tuple(spec.name for spec in REWARD_TERMS)  # the term columns, in order
 PENALTY_TERMS = frozenset(spec.name for spec in REWARD_TERMS if not spec.kernel)
 _FUNCTIONS = tuple(spec.function for spec in REWARD_TERMS)
-# Unrolling over the compiled term functions types them as first-class functions, which numba calls
-# experimental; the unrolled calls are plain direct calls.
-warnings.filterwarnings("ignore", "First-class function type feature is experimental", NumbaExperimentalFeatureWarning)
 _IS_KERNEL = np.array([spec.kernel for spec in REWARD_TERMS])
 
 

@@ -6,19 +6,30 @@ are time-outs, and the agent bootstraps from the last observation.
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 
 import numpy as np
+from numba import literal_unroll
 
 from zerowbc_envs.robots.g1 import TRACKED_BODIES
 from zerowbc_envs.tasks.tracking.reference import REF_COLUMNS
+from zerowbc_envs.tasks.tracking.term_inputs import TermInputs
 from zerowbc_envs.utils import jit_rotations as jr
 
-# The first three are evaluated by the step kernel; physics_unstable by BatchedPhysics (MuJoCo reported
-# a bad state and reset its data, or the state is not finite), so it comes last.
-FAILURE_NAMES: tuple[str, ...] = ("anchor_height", "anchor_orientation", "end_effector_height", "physics_unstable")
-KERNEL_FAILURES = 3
 TIME_OUT_NAMES: tuple[str, ...] = ("clip_end", "time_limit")
+# Set by the physics (MuJoCo reported a bad state and reset its data, or the state is not finite),
+# not by the step kernel: it comes after the declared failures.
+PHYSICS_FAILURE = "physics_unstable"
+
+_FAILURES: list[tuple[str, Callable[[TermInputs], float]]] = []
+
+
+def failure_term(function):
+    """Declare a failure: the function returns an error, and the episode fails when it exceeds the
+    threshold of the same name in ``TerminationConfig``. Its flag follows the declaration order."""
+    compiled = jr.jit(function)
+    _FAILURES.append((function.__name__, compiled))
+    return compiled
 
 
 def episode_end(terminated: bool, flags: Mapping[str, bool]) -> tuple[str, str | None]:
@@ -37,22 +48,51 @@ _R_BP = REF_COLUMNS["body_pos_w"].start
 _R_BQ = REF_COLUMNS["body_quat_w"].start
 
 
-@jr.jit
-def anchor_height_error(body_pos: np.ndarray, ref: np.ndarray) -> float:
-    return abs(body_pos[ANCHOR, 2] - ref[_R_BP + 3 * ANCHOR + 2])
+@failure_term
+def anchor_height(x: TermInputs) -> float:
+    """|z_pelvis - z_ref| [m]."""
+    return abs(x.body_pos[ANCHOR, 2] - x.ref[_R_BP + 3 * ANCHOR + 2])
 
 
-@jr.jit
-def anchor_orientation_error(body_quat: np.ndarray, ref: np.ndarray) -> float:
+@failure_term
+def anchor_orientation(x: TermInputs) -> float:
     """|z of projected gravity (robot) - z of projected gravity (reference)| at the anchor."""
-    return abs(jr.gravity_z_in_body(body_quat[ANCHOR]) - jr.gravity_z_in_body(ref[_R_BQ + 4 * ANCHOR:]))
+    return abs(jr.gravity_z_in_body(x.body_quat[ANCHOR]) - jr.gravity_z_in_body(x.ref[_R_BQ + 4 * ANCHOR:]))
 
 
-@jr.jit
-def end_effector_height_error(body_pos: np.ndarray, ref: np.ndarray) -> float:
-    """Largest |z error| over the wrists and ankles."""
+@failure_term
+def end_effector_height(x: TermInputs) -> float:
+    """Largest |z error| over the wrists and ankles [m]."""
     worst = 0.0
     for n in END_EFFECTORS:
-        worst = max(worst, abs(body_pos[n, 2] - ref[_R_BP + 3 * n + 2]))
+        worst = max(worst, abs(x.body_pos[n, 2] - x.ref[_R_BP + 3 * n + 2]))
     return worst
+
+
+# Everything below is derived from the declarations above.
+KERNEL_FAILURE_NAMES: tuple[str, ...] = tuple(name for name, _ in _FAILURES)
+KERNEL_FAILURES = len(KERNEL_FAILURE_NAMES)
+FAILURE_NAMES: tuple[str, ...] = (*KERNEL_FAILURE_NAMES, PHYSICS_FAILURE)
+_FUNCTIONS = tuple(function for _, function in _FAILURES)
+
+
+def threshold_vector(config) -> np.ndarray:
+    """The thresholds of a ``TerminationConfig``, in the declared order (a field per declared failure)."""
+    missing = [name for name in KERNEL_FAILURE_NAMES if not hasattr(config, name)]
+    if missing:
+        raise ValueError(f"TerminationConfig has no threshold for the declared failures {missing}")
+    return np.array([float(getattr(config, name)) for name in KERNEL_FAILURE_NAMES])
+
+
+@jr.jit
+def evaluate_failures(x: TermInputs, thresholds: np.ndarray, out: np.ndarray) -> bool:
+    """Each declared failure's flag (error > threshold) into ``out`` as 0/1; whether any fired."""
+    failed = False
+    i = 0
+    for function in literal_unroll(_FUNCTIONS):
+        fired = function(x) > thresholds[i]
+        out[i] = fired
+        failed = failed or fired
+        i += 1
+    return failed
 
