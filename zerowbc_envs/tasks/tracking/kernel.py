@@ -37,6 +37,16 @@ _R_BP = REF_COLUMNS["body_pos_w"].start
 REF_COLUMNS_ROOT_QUAT = REF_COLUMNS["root_quat"].start
 N_J = obs.N_JOINTS
 N_B = obs.N_BODIES
+# The critic's extra columns, by name (observations.CRITIC_EXTRA_LAYOUT). The four anchor-relative
+# blocks are computed once in float64 (``anchor_rel``, which the general reward terms read) in the
+# layout's order, then copied into the critic row.
+_X = obs.CRITIC_EXTRA_LAYOUT
+_X_LIN, _X_HEIGHT, _X_FEET, _X_PARAMS = (_X[n].start for n in ("base_lin_vel", "root_height", "foot_contact_forces",
+                                                                "physics_params"))
+_X_ANCHOR = _X["body_pos_b"].start
+_A_POS, _A_ORI, _A_REF_POS, _A_REF_ORI = ((_X[n].start - _X_ANCHOR, _X[n].stop - _X_ANCHOR)
+                                          for n in ("body_pos_b", "body_ori_b", "body_pos_ref_b", "body_ori_ref_b"))
+N_ANCHOR_REL = _A_REF_ORI[1]
 
 
 @dataclass(frozen=True)
@@ -245,7 +255,11 @@ def evaluate_range(lo, hi, state, table, cursor, offsets, action, prev_action, p
     contact_other = np.empty((n_contact, 3))  # net force less the task's prop contacts
     ang_w = np.empty(3)
     lin_b = np.empty(3)
-    anchor_rel = np.empty(18 * N_B)  # robot pos (3N), robot ori (6N), reference pos (3N), reference ori (6N)
+    anchor_rel = np.empty(N_ANCHOR_REL)  # robot pos (3N), robot ori (6N), reference pos (3N), reference ori (6N)
+    a_pos = anchor_rel[_A_POS[0]:_A_POS[1]]
+    a_ori = anchor_rel[_A_ORI[0]:_A_ORI[1]]
+    a_ref_pos = anchor_rel[_A_REF_POS[0]:_A_REF_POS[1]]
+    a_ref_ori = anchor_rel[_A_REF_ORI[0]:_A_REF_ORI[1]]
     scratch = np.empty(16)
     for b in range(lo, hi):
         s = state[b]
@@ -275,23 +289,19 @@ def evaluate_range(lo, hi, state, table, cursor, offsets, action, prev_action, p
         obs.write_proprioception(root_quat, ref[REF_COLUMNS_ROOT_QUAT:REF_COLUMNS_ROOT_QUAT + 4], root_qvel[3:6],
                                  joint_pos, default_joint_pos, joint_vel, action[b], policy[command_dim:], scratch)
 
-        obs.write_bodies_in_anchor(body_pos, body_quat, rew.ANCHOR, anchor_rel[0:3 * N_B],
-                                   anchor_rel[3 * N_B:9 * N_B], scratch)
+        obs.write_bodies_in_anchor(body_pos, body_quat, rew.ANCHOR, a_pos, a_ori, scratch)
         ref_pos, ref_quat = obs.reference_body_arrays(ref)
-        obs.write_bodies_in_anchor(ref_pos, ref_quat, rew.ANCHOR, anchor_rel[9 * N_B:12 * N_B],
-                                   anchor_rel[12 * N_B:18 * N_B], scratch)
+        obs.write_bodies_in_anchor(ref_pos, ref_quat, rew.ANCHOR, a_ref_pos, a_ref_ori, scratch)
         critic = obs_out[b, policy_dim:policy_dim + critic_dim]
         critic[:policy_dim] = policy
         extra = critic[policy_dim:]
         jr.rotate(root_quat, root_qvel[0:3], lin_b, True)
-        extra[0:3] = lin_b
-        extra[3] = root_pos[2]
-        extra[4:4 + 18 * N_B] = anchor_rel
-        e = 4 + 18 * N_B
+        extra[_X_LIN:_X_LIN + 3] = lin_b
+        extra[_X_HEIGHT] = root_pos[2]
+        extra[_X_ANCHOR:_X_ANCHOR + N_ANCHOR_REL] = anchor_rel
         for foot in range(2):
-            extra[e + 3 * foot:e + 3 * foot + 3] = contact[feet[foot]]
-        e += 6
-        extra[e:e + params.shape[1]] = params[b]
+            extra[_X_FEET + 3 * foot:_X_FEET + 3 * foot + 3] = contact[feet[foot]]
+        extra[_X_PARAMS:_X_PARAMS + params.shape[1]] = params[b]
 
         jr.rotate(root_quat, root_qvel[3:6], ang_w, False)
         if n_prop_contact > 0:
@@ -299,9 +309,8 @@ def evaluate_range(lo, hi, state, table, cursor, offsets, action, prev_action, p
         else:
             contact_other[:] = contact
         inputs = TermInputs(body_pos, body_quat, body_vel, body_ang, ang_w, joint_pos, joint_vel, ref,
-                                anchor_rel[0:3 * N_B], anchor_rel[3 * N_B:9 * N_B], anchor_rel[9 * N_B:12 * N_B],
-                                anchor_rel[12 * N_B:18 * N_B], action[b], prev_action[b], soft_limits,
-                                contact_other, undesired, contact_threshold, scratch)
+                            a_pos, a_ori, a_ref_pos, a_ref_ori, action[b], prev_action[b], soft_limits,
+                            contact_other, undesired, contact_threshold, scratch)
         terms = row[c_terms:c_terms + N_TERMS]
         rew.evaluate_terms(inputs, enabled, sigmas, terms)
         reward = 0.0
