@@ -180,6 +180,9 @@ def build_parser() -> argparse.ArgumentParser:
                             "resumed run's setting, else on")
     train.add_argument("--device", help="where the networks and the update run: cpu (default), cuda or cuda:N; "
                                         "physics stays on the CPU")
+    train.add_argument("--kl-adapt", dest="kl_adapt", choices=["minibatch", "update"],
+                       help="adapt the learning rate after every minibatch (rsl_rl, default) or once per iteration "
+                            "on the mean KL")
     train.add_argument("--distributed", action="store_true", default=None,
                        help="data-parallel under torchrun, e.g. `torchrun --nproc-per-node 2 -m agents.cli train "
                             "--distributed ...` (gloo on CPU, NCCL with --device cuda); --num-envs is per rank")

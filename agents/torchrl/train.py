@@ -85,6 +85,11 @@ class TrainConfig:
     minibatches: int = 4
     learning_rate: float = 1e-3
     kl_target: float = 0.01  # KL-adaptive learning rate (x1.5 / 1.5 outside [target/2, 2 target])
+    # When the rate adapts: "minibatch" (rsl_rl's rule, after every minibatch on its KL against the
+    # behaviour policy) or "update" (once per iteration, on the mean KL of its minibatches). With Adam the
+    # KL grows with every step of an update (each parameter moves about lr per step), so the late
+    # minibatches of the "minibatch" rule can hold the rate at its floor (issue 17's runs).
+    kl_adapt: str = "minibatch"
     lr_bounds: tuple[float, float] = (1e-5, 1e-2)
     gamma: float = 0.99
     lam: float = 0.95
@@ -154,6 +159,8 @@ class TrainConfig:
             raise ValueError(f"lr_bounds must be LOW HIGH with 0 < LOW <= HIGH, got {low} {high}")
         if not low <= self.learning_rate <= high:
             raise ValueError(f"learning_rate {self.learning_rate} lies outside lr_bounds {self.lr_bounds}")
+        if self.kl_adapt not in ("minibatch", "update"):
+            raise ValueError(f"kl_adapt must be 'minibatch' or 'update', got {self.kl_adapt!r}")
         if (self.num_envs * self.steps_per_env) % self.minibatches:
             raise ValueError("num_envs * steps_per_env must be divisible by minibatches")
 
@@ -360,9 +367,7 @@ class Trainer:
         self.critic_net.load_state_dict(state["critic"])
         if "optimizer" in state:  # a warm-start file may leave it out (Adam then starts afresh)
             self.optimizer.load_state_dict(state["optimizer"])
-        self.learning_rate = state["learning_rate"]
-        for group in self.optimizer.param_groups:
-            group["lr"] = self.learning_rate
+        self._set_learning_rate(state["learning_rate"])
 
     def warm_start(self, path: Path) -> None:
         """Model, optimizer and learning rate from ``path``; iteration, history and curriculum start anew.
@@ -493,10 +498,11 @@ class Trainer:
                 self.optimizer.step()
                 kls.append(kl)
                 losses.append((out["loss_objective"].item(), out["loss_critic"].item()))
-                # rsl_rl adapts after every minibatch on the KL measured before its step.
-                self.learning_rate = adapt_learning_rate(self.learning_rate, kl, cfg.kl_target, cfg.lr_bounds)
-                for group in self.optimizer.param_groups:
-                    group["lr"] = self.learning_rate
+                if cfg.kl_adapt == "minibatch":  # rsl_rl: after every minibatch, on the KL measured before its step
+                    self._set_learning_rate(adapt_learning_rate(self.learning_rate, kl, cfg.kl_target, cfg.lr_bounds))
+        if cfg.kl_adapt == "update":
+            self._set_learning_rate(adapt_learning_rate(self.learning_rate, float(np.mean(kls)), cfg.kl_target,
+                                                        cfg.lr_bounds))
         # Normalizers change after the update, so that collection and update of one iteration agree.
         self.actor_net.norm.update_moments(*self.group.moments(batch["policy"]))
         self.critic_net.norm.update_moments(*self.group.moments(batch["critic"]))
@@ -504,6 +510,11 @@ class Trainer:
         return {"reward": float(batch["next", "reward"].mean()), "kl": float(np.mean(kls)),
                 "policy_loss": float(policy_loss), "value_loss": float(value_loss),
                 "action_std": float(self.actor_net.log_std.detach().exp().mean())}
+
+    def _set_learning_rate(self, lr: float) -> None:
+        self.learning_rate = lr
+        for group in self.optimizer.param_groups:
+            group["lr"] = lr
 
     def _feed_curriculum(self) -> dict:
         episodes = self.group.gather_episodes(self.native.drain_episodes())
