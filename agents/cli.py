@@ -183,9 +183,10 @@ def build_parser() -> argparse.ArgumentParser:
     train.add_argument("--kl-adapt", dest="kl_adapt", choices=["minibatch", "update"],
                        help="adapt the learning rate after every minibatch (rsl_rl, default) or once per iteration "
                             "on the mean KL")
-    train.add_argument("--distributed", action="store_true", default=None,
+    train.add_argument("--distributed", action=argparse.BooleanOptionalAction, default=None,
                        help="data-parallel under torchrun, e.g. `torchrun --nproc-per-node 2 -m agents.cli train "
-                            "--distributed ...` (gloo on CPU, NCCL with --device cuda); --num-envs is per rank")
+                            "--distributed ...` (gloo on CPU, NCCL with --device cuda); --num-envs is per rank; "
+                            "--no-distributed resumes such a run in one process")
     train.add_argument("--lr-bounds", dest="lr_bounds", type=float, nargs=2, metavar=("LOW", "HIGH"),
                        help="range of the KL-adaptive learning rate")
     train.add_argument("--resume", action="store_true", help="continue the run in --out-dir exactly")
