@@ -280,8 +280,10 @@ class Trainer:
         self.actor, self.critic, self.actor_net, self.critic_net = build_modules(
             self.native.observation_structure, action_dim, critic_dim, config.model_config(), self.device)
         # Advantages are standardized per minibatch by the trainer, over all ranks (TorchRL's formula).
+        # functional=False: the loss calls the modules as they are (no parameter swap per call; same values).
         self.loss = ClipPPOLoss(self.actor, self.critic, clip_epsilon=config.clip, entropy_coeff=config.entropy,
-                                critic_coeff=config.value_coef, loss_critic_type="l2", normalize_advantage=False)
+                                critic_coeff=config.value_coef, loss_critic_type="l2", normalize_advantage=False,
+                                functional=False)
         # No value network: _values() writes the values GAE reads (one critic pass instead of two).
         self.gae = GAE(gamma=config.gamma, lmbda=config.lam, value_network=None, average_gae=False)
         # Fused: one kernel for all 1.26 M parameters, 2.6 ms a step against 7.4 for the default on this CPU.
