@@ -136,9 +136,10 @@ def vector_env(num_envs: int, steps: int, seed: int, block: int = 5) -> dict[str
 def physics_thread_scaling(num_envs: int, steps: int, seed: int, rounds: int = 20) -> dict[str, float]:
     """All-core over one-core speed-up of raw physics on the same batch, three ways, interleaved.
 
-    The env's stepper (one GIL-free compiled call per chunk), the Python loop it replaced, and the
-    peer ``mujoco.rollout`` (C++ threads, one reused MjData per thread) from the same states and
-    controls. Each takes ``rounds`` turns of ``steps // rounds`` control steps per thread count; the
+    The env's stepper (one GIL-free compiled call per chunk), the Python loop it replaced, and two
+    peers from the same states and controls: ``mujoco.rollout`` (C++ threads, one reused MjData per
+    thread) and ``mujoco.batch.Batch(persistent=True)`` (MuJoCo >= 4.2; one MjData per simulation,
+    as the env keeps, stepped with ``stage=mjSTAGE_VEL`` as the env steps). Each takes ``rounds`` turns of ``steps // rounds`` control steps per thread count; the
     speed-up is the ratio of the medians of the per-round times.
     """
     from mujoco import rollout
@@ -166,6 +167,19 @@ def physics_thread_scaling(num_envs: int, steps: int, seed: int, rounds: int = 2
     per_round = max(steps // rounds, 1)
     controls = np.repeat(ctrl[:, None, :], decimation * per_round, axis=1)
     runners = {threads: rollout.Rollout(nthread=threads) for threads in {1, cores}}
+    batches = {}
+    try:
+        from mujoco import batch as mj_batch
+
+        for threads in {1, cores}:
+            b = mj_batch.Batch(model, num_envs, nthread=threads, persistent=True)
+            b.qpos[:] = [d.qpos for d in source.datas]
+            b.qvel[:] = [d.qvel for d in source.datas]
+            b.ctrl[:] = ctrl
+            b.forward(stage=mujoco.mjtStage.mjSTAGE_VEL.value)
+            batches[threads] = b
+    except ImportError:  # MuJoCo before 4.2
+        pass
     scratch = {threads: [mujoco.MjData(model) for _ in range(threads)] for threads in runners}
     times: dict[tuple[str, int], list[float]] = {}
     for _ in range(rounds + 1):  # the first round warms up (compilation, caches)
@@ -180,13 +194,19 @@ def physics_thread_scaling(num_envs: int, steps: int, seed: int, rounds: int = 2
             runners[threads].rollout([model] * num_envs, scratch[threads], states, controls,
                                      nstep=decimation * per_round)
             times.setdefault(("mujoco.rollout", threads), []).append(time.perf_counter() - start)
+            if batches:
+                start = time.perf_counter()
+                for _ in range(per_round):
+                    batches[threads].ctrl = ctrl
+                    batches[threads].step(nstep=decimation, stage=mujoco.mjtStage.mjSTAGE_VEL.value)
+                times.setdefault(("mujoco.batch", threads), []).append(time.perf_counter() - start)
     for physics in steppers.values():
         physics.close()
     for runner in runners.values():
         runner.close()
     env.close()
     speedup = {name: float(np.median(times[(name, 1)][1:]) / np.median(times[(name, cores)][1:]))
-               for name in ("env stepper", "python loop", "mujoco.rollout")}
+               for name in ("env stepper", "python loop", "mujoco.rollout", "mujoco.batch") if (name, 1) in times}
     speedup["cores"] = cores
     return speedup
 
