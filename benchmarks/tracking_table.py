@@ -8,7 +8,10 @@ time completed. Without them a policy that falls sooner could look better.
 
     python benchmarks/tracking_table.py --motions builtin --motions runs/heldout_easy \\
         --policy ours=checkpoints/tracker_cpu/policy.pt [--policy wo_fc=runs/wo_fc/policy.pt] \\
-        [--out outputs/tracking_table] [--no-progress]
+        [--out outputs/tracking_table] [--no-progress] [--by-family]
+
+``--by-family`` splits each motion set into its task families (clip names without their ``_N``
+index: ``sit_0`` .. ``sit_3`` are ``sit``), one block of rows each, as issue 17's per-family targets ask.
 
 Below the table, a settings line: the evaluation's episodes and reset noise, and for each policy its
 variant, iteration and whether it was trained with only-positive step rewards (the paper's were not).
@@ -21,7 +24,10 @@ from __future__ import annotations
 
 import argparse
 import json
+import re
 from pathlib import Path
+
+import numpy as np
 
 from agents.evaluate import evaluate
 from agents.policies import FeedforwardPolicy, load_policy
@@ -36,6 +42,27 @@ def parse_policy(text: str) -> tuple[str, str]:
     if not sep or not label or not path:
         raise argparse.ArgumentTypeError(f"--policy takes LABEL=PATH, got {text!r}")
     return label, path
+
+
+def family(clip_name: str) -> str:
+    """The task family of a clip: its name without a trailing ``_<index>``."""
+    return re.sub(r"_\d+$", "", clip_name)
+
+
+def by_family(results: dict[str, dict[str, dict]]) -> dict[str, dict[str, dict]]:
+    """The same results with each motion set split into one set per task family (``"DATA: FAMILY"``);
+    each family's ``mean`` is the mean over its clips, as :func:`agents.evaluate.evaluate` means over clips."""
+    out: dict[str, dict[str, dict]] = {}
+    for data, by_policy in results.items():
+        for label, result in by_policy.items():
+            groups: dict[str, dict[str, dict]] = {}
+            for name, clip in result["per_clip"].items():
+                groups.setdefault(family(name), {})[name] = clip
+            for name, clips in sorted(groups.items()):
+                mean = {k: float(np.mean([c[k] for c in clips.values()])) for k in (*METRIC_NAMES, "completed")}
+                mean["success_rate"] = float(np.mean([c["success"] for c in clips.values()]))
+                out.setdefault(f"{data}: {name}", {})[label] = {**result, "per_clip": clips, "mean": mean}
+    return out
 
 
 def table(results: dict[str, dict[str, dict]]) -> str:
@@ -78,6 +105,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--reset-noise-scale", type=float, default=0.0)
     parser.add_argument("--out", type=Path, help="folder for tracking_table.md and tracking_table.json")
     parser.add_argument("--no-progress", action="store_true", help="no progress bars (on stderr)")
+    parser.add_argument("--by-family", action="store_true", help="one block of rows per task family of each set")
     args = parser.parse_args(argv)
     policies = {BASELINE: FeedforwardPolicy(), **{label: load_policy(path) for label, path in args.policy}}
     results = {data: {label: evaluate(policy, motions=data, clips=args.clip, episodes=args.episodes,
@@ -85,6 +113,8 @@ def main(argv: list[str] | None = None) -> int:
                                       desc=f"{data}: {label}")
                       for label, policy in policies.items()}
                for data in args.motions or ["builtin"]}
+    if args.by_family:
+        results = by_family(results)
     text = table(results) + "\n" + settings(results)
     print(text)
     if args.out:

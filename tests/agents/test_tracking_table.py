@@ -51,3 +51,22 @@ def test_table_rows_for_baseline_and_policy(tmp_path, capsys):
     assert f"{motions}: {script.BASELINE}" in err and f"{motions}: tiny" in err and "1/1" in err
     with pytest.raises(SystemExit):
         script.main(["--policy", "no-equals-sign"])
+
+
+def test_by_family_splits_a_set_into_its_task_families():
+    tt = load_script()
+
+    def clip(mpjpe, success, episodes=2):
+        return {**{m: mpjpe for m in tt.METRIC_NAMES}, "completed": 1.0 if success == 1 else 0.5,
+                "success": success, "episodes": episodes}
+
+    per_clip = {"sit_0": clip(0.10, 1.0), "sit_1": clip(0.20, 0.5), "carry_box_0": clip(0.30, 0.0)}
+    results = {"heldout": {"ours": {"per_clip": per_clip, "mean": {}, "seed": 0}}}
+    split = tt.by_family(results)
+    assert list(split) == ["heldout: carry_box", "heldout: sit"]
+    sit = split["heldout: sit"]["ours"]
+    assert sit["mean"]["mpjpe"] == pytest.approx(0.15) and sit["mean"]["success_rate"] == pytest.approx(0.75)
+    assert list(sit["per_clip"]) == ["sit_0", "sit_1"]
+    rows = tt.table(split).splitlines()
+    assert "| heldout: sit | ours | 0.1500 |" in rows[3] and rows[3].endswith("| 3/4 | 0.75 |")
+    assert tt.family("turn_in_place_12") == "turn_in_place" and tt.family("squat") == "squat"
