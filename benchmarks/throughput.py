@@ -23,6 +23,7 @@ from __future__ import annotations
 import argparse
 import csv
 import dataclasses
+import functools
 import threading
 import time
 
@@ -134,13 +135,17 @@ def vector_env(num_envs: int, steps: int, seed: int, block: int = 5) -> dict[str
 
 
 def physics_thread_scaling(num_envs: int, steps: int, seed: int, rounds: int = 20) -> dict[str, float]:
-    """All-core over one-core speed-up of raw physics on the same batch, three ways, interleaved.
+    """All-core over one-core speed-up of raw physics on the same batch, four ways, interleaved.
 
     The env's stepper (one GIL-free compiled call per chunk), the Python loop it replaced, and two
     peers from the same states and controls: ``mujoco.rollout`` (C++ threads, one reused MjData per
-    thread) and ``mujoco.batch.Batch(persistent=True)`` (MuJoCo >= 4.2; one MjData per simulation,
-    as the env keeps, stepped with ``stage=mjSTAGE_VEL`` as the env steps). Each takes ``rounds`` turns of ``steps // rounds`` control steps per thread count; the
-    speed-up is the ratio of the medians of the per-round times.
+    thread, every round from the start states) and ``mujoco.batch.Batch(persistent=True)`` (MuJoCo >=
+    4.2; one MjData per simulation, as the env keeps, stepped with ``stage=mjSTAGE_VEL`` as the env
+    steps). Each way has one batch per thread count, stepped in turns, so that both see the same
+    states at every round: a fallen robot costs more than a standing one, and one batch stepped at
+    both thread counts would time them on different states. Each takes ``rounds`` turns of
+    ``steps // rounds`` control steps per thread count; the speed-up is the ratio of the medians of
+    the per-round times.
     """
     from mujoco import rollout
 
@@ -159,18 +164,49 @@ def physics_thread_scaling(num_envs: int, steps: int, seed: int, rounds: int = 2
     states = np.empty((num_envs, mujoco.mj_stateSize(model, spec)))
     for i, data in enumerate(source.datas):
         mujoco.mj_getState(model, data, states[i], spec)
-    steppers = {"env stepper": BatchedPhysics(model, num_envs, decimation, cores),
-                "python loop": BatchedPhysics(model, num_envs, decimation, cores, native=False)}
+    steppers = {(name, threads): BatchedPhysics(model, num_envs, decimation, threads, native=native)
+                for name, native in (("env stepper", True), ("python loop", False)) for threads in {1, cores}}
     for physics in steppers.values():
         for i, data in enumerate(source.datas):
             physics.set_state(i, data.qpos, data.qvel, ctrl[i])
     per_round = max(steps // rounds, 1)
+    times: dict[tuple[str, int], list[float]] = {}
+
+    def timed(name: str, threads: int, run, *args) -> None:
+        start = time.perf_counter()
+        run(*args)
+        times.setdefault((name, threads), []).append(time.perf_counter() - start)
+
+    def step_rounds(physics) -> None:
+        for _ in range(per_round):
+            physics.step(ctrl)
+
+    # One way at a time, each phase interleaving its own thread counts. Run in turns, a way slowed the
+    # next: the env's stepper measured 1.84x alone, 1.31x in turns with the Python loop, and 1.06-1.15x
+    # with mujoco.batch's workers alive as well (its C++ threads keep spinning after a call).
+    for way in ("env stepper", "python loop"):
+        for _ in range(rounds + 1):  # the first round warms up (compilation, caches)
+            for (name, threads), physics in steppers.items():
+                if name == way:
+                    timed(name, threads, step_rounds, physics)
+    for physics in steppers.values():
+        physics.close()
+
     controls = np.repeat(ctrl[:, None, :], decimation * per_round, axis=1)
     runners = {threads: rollout.Rollout(nthread=threads) for threads in {1, cores}}
-    batches = {}
+    scratch = {threads: [mujoco.MjData(model) for _ in range(threads)] for threads in runners}
+    for _ in range(rounds + 1):
+        for threads, runner in runners.items():
+            timed("mujoco.rollout", threads, functools.partial(runner.rollout, nstep=decimation * per_round),
+                  [model] * num_envs, scratch[threads], states, controls)
+    for runner in runners.values():
+        runner.close()
     try:
         from mujoco import batch as mj_batch
-
+    except ImportError:  # MuJoCo before 4.2
+        mj_batch = None
+    if mj_batch is not None:
+        batches = {}
         for threads in {1, cores}:
             b = mj_batch.Batch(model, num_envs, nthread=threads, persistent=True)
             b.qpos[:] = [d.qpos for d in source.datas]
@@ -178,32 +214,16 @@ def physics_thread_scaling(num_envs: int, steps: int, seed: int, rounds: int = 2
             b.ctrl[:] = ctrl
             b.forward(stage=mujoco.mjtStage.mjSTAGE_VEL.value)
             batches[threads] = b
-    except ImportError:  # MuJoCo before 4.2
-        pass
-    scratch = {threads: [mujoco.MjData(model) for _ in range(threads)] for threads in runners}
-    times: dict[tuple[str, int], list[float]] = {}
-    for _ in range(rounds + 1):  # the first round warms up (compilation, caches)
-        for threads in (1, cores):
-            for name, physics in steppers.items():
-                physics.set_num_threads(threads)
-                start = time.perf_counter()
-                for _ in range(per_round):
-                    physics.step(ctrl)
-                times.setdefault((name, threads), []).append(time.perf_counter() - start)
-            start = time.perf_counter()
-            runners[threads].rollout([model] * num_envs, scratch[threads], states, controls,
-                                     nstep=decimation * per_round)
-            times.setdefault(("mujoco.rollout", threads), []).append(time.perf_counter() - start)
-            if batches:
-                start = time.perf_counter()
-                for _ in range(per_round):
-                    batches[threads].ctrl = ctrl
-                    batches[threads].step(nstep=decimation, stage=mujoco.mjtStage.mjSTAGE_VEL.value)
-                times.setdefault(("mujoco.batch", threads), []).append(time.perf_counter() - start)
-    for physics in steppers.values():
-        physics.close()
-    for runner in runners.values():
-        runner.close()
+
+        def batch_rounds(b) -> None:
+            for _ in range(per_round):
+                b.ctrl = ctrl
+                b.step(nstep=decimation, stage=mujoco.mjtStage.mjSTAGE_VEL.value)
+
+        for _ in range(rounds + 1):
+            for threads, b in batches.items():
+                timed("mujoco.batch", threads, batch_rounds, b)
+        del batches
     env.close()
     speedup = {name: float(np.median(times[(name, 1)][1:]) / np.median(times[(name, cores)][1:]))
                for name in ("env stepper", "python loop", "mujoco.rollout", "mujoco.batch") if (name, 1) in times}
