@@ -290,15 +290,27 @@ def cell(counts, task: str, condition: str) -> str:
     return f"{100 * k / n:.0f} % [{100 * low:.0f}, {100 * high:.0f}] (n={n})"
 
 
+_NUMBER = r"-?\d+(?:\.\d+)?"
+
+
 def failure_reasons(records: list[dict], condition: str, top: int = 3) -> dict[str, list[str]]:
-    """The commonest failure reasons per task (numbers stripped so that alike reasons group)."""
+    """The commonest failure reasons per task: reasons alike but for their numbers group, and each
+    number of a group is shown as its median over the group ("20x fell at 1.4 s ..., medians")."""
     import re
 
     out = {}
     for task in TASK_IDS:
-        reasons = collections.Counter(re.sub(r"[-\d.]+", "#", r["reason"]) for r in records
-                                      if r["task"] == task and r["condition"] == condition and not r["success"])
-        out[task] = [f"{n}x {reason}" for reason, n in reasons.most_common(top)]
+        groups: dict[str, list[list[float]]] = collections.defaultdict(list)
+        for r in records:
+            if r["task"] == task and r["condition"] == condition and not r["success"]:
+                groups[re.sub(_NUMBER, "#", r["reason"])].append([float(v) for v in re.findall(_NUMBER, r["reason"])])
+        lines = []
+        for template, numbers in sorted(groups.items(), key=lambda item: -len(item[1]))[:top]:
+            pieces = template.split("#")
+            medians = np.median(np.array(numbers), axis=0) if len(pieces) > 1 else []
+            text = pieces[0] + "".join(f"{m:.3g}{piece}" for m, piece in zip(medians, pieces[1:]))
+            lines.append(f"{len(numbers)}x {text}" + (", medians" if len(pieces) > 1 and len(numbers) > 1 else ""))
+        out[task] = lines
     return out
 
 

@@ -27,6 +27,20 @@ def test_wilson_interval_by_hand():
     assert script.wilson(0, 5)[0] == 0.0 and script.wilson(5, 5)[1] == 1.0
 
 
+def test_failure_reasons_group_alike_reasons_and_show_their_medians():
+    script = load_script()
+    records = [{"task": "sofa_sitting", "condition": "interactive", "success": False,
+                "reason": f"fell at {t} s (pelvis {p} m, torso tilt {a} deg)"} for t, p, a in
+               ((1.2, 0.40, 60), (1.8, 0.30, 80), (2.0, 0.35, 70))]
+    records += [{"task": "sofa_sitting", "condition": "interactive", "success": False,
+                 "reason": "the pelvis never comes over the seat"},
+                {"task": "sofa_sitting", "condition": "interactive", "success": True, "reason": "sat 2.5 s"},
+                {"task": "sofa_sitting", "condition": "gen_kin", "success": False, "reason": "fell at 9 s"}]
+    reasons = script.failure_reasons(records, "interactive")["sofa_sitting"]
+    assert reasons == ["3x fell at 1.8 s (pelvis 0.35 m, torso tilt 70 deg), medians",
+                       "1x the pelvis never comes over the seat"]
+
+
 def test_quick_run_fills_every_condition_and_resumes(tmp_path, capsys):
     script = load_script()
     argv = ["--quick", "--tasks", "chair_navigation", "--trials", "1", "--out", str(tmp_path)]
