@@ -26,8 +26,9 @@ import numpy as np
 ADDRESS_COLUMNS = ("model", "data", "ctrl", "qpos", "qvel", "sensordata", "warning_number")
 _MODEL, _DATA, _CTRL, _QPOS, _QVEL, _SENSOR, _WARNING = range(len(ADDRESS_COLUMNS))
 
-_BAD_STATE = (int(mujoco.mjtWarning.mjWARN_BADQPOS), int(mujoco.mjtWarning.mjWARN_BADQVEL),
-              int(mujoco.mjtWarning.mjWARN_BADQACC))
+# MuJoCo's bad-state warnings: each means it reset the data of a diverging simulation.
+BAD_STATE_WARNINGS = (int(mujoco.mjtWarning.mjWARN_BADQPOS), int(mujoco.mjtWarning.mjWARN_BADQVEL),
+                      int(mujoco.mjtWarning.mjWARN_BADQACC))
 _WARNING_STRIDE = mujoco.MjData(mujoco.MjModel.from_xml_string("<mujoco/>")).warning.number.strides[0]
 
 
@@ -54,7 +55,7 @@ def _compile():
 
     step1, step2, step = stepper("mj_step1"), stepper("mj_step2"), stepper("mj_step")
     memmove = ctypes.CFUNCTYPE(u64, u64, u64, u64)(ctypes.cast(ctypes.memmove, ctypes.c_void_p).value)
-    bad = np.array(_BAD_STATE, dtype=np.uint64) * np.uint64(_WARNING_STRIDE)
+    bad = np.array(BAD_STATE_WARNINGS, dtype=np.uint64) * np.uint64(_WARNING_STRIDE)
 
     # Not cached: the function pointers are compiled in as constants of this process. All address
     # arithmetic stays in uint64 (numba turns uint64 + int64 into a float).

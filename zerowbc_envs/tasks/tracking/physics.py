@@ -26,10 +26,6 @@ import numpy as np
 from zerowbc_envs.robots.g1 import G1Indices
 from zerowbc_envs.tasks.tracking import native_step
 
-# MuJoCo's bad-state warnings: each means it reset the data of a diverging simulation.
-_BAD_STATE = np.array([int(w) for w in (mujoco.mjtWarning.mjWARN_BADQPOS, mujoco.mjtWarning.mjWARN_BADQVEL,
-                                        mujoco.mjtWarning.mjWARN_BADQACC)])
-
 
 def chunk_pool(num_threads: int | None, num_envs: int) -> tuple[int, ThreadPoolExecutor | None, list[int]]:
     """Threads (None: one per core, at most one per environment), their pool (None for one) and the
@@ -153,8 +149,7 @@ class BatchedPhysics:
             mujoco.mj_step1(model, data)
             # mj_step and mj_step1 reset the data of a diverging simulation (NaN or huge qpos, qvel or qacc)
             # and carry on from qpos0: a robot standing there again must not count as tracking.
-            if data.warning[_BAD_STATE[0]].number or data.warning[_BAD_STATE[1]].number \
-                    or data.warning[_BAD_STATE[2]].number:
+            if any(data.warning[w].number for w in native_step.BAD_STATE_WARNINGS):
                 self.unstable[i] = True
             self._gather(i)
 
