@@ -15,6 +15,7 @@ write each environment's live ``MjData``.
 from __future__ import annotations
 
 import ctypes
+import functools
 import glob
 import os
 
@@ -89,20 +90,15 @@ def _compile():
     return step_chunk
 
 
-_STEP_CHUNK = None
-_TRIED = False
-
-
 def step_chunk_function():
     """The compiled chunk stepper, or None where MuJoCo's library cannot be found or numba's JIT is off
     (``NUMBA_DISABLE_JIT``); the Python loop runs then."""
-    global _STEP_CHUNK, _TRIED
-    if numba.config.DISABLE_JIT:
-        return None
-    if not _TRIED:
-        _TRIED = True
-        _STEP_CHUNK = _compile()
-    return _STEP_CHUNK
+    return None if numba.config.DISABLE_JIT else _compiled()
+
+
+@functools.cache
+def _compiled():
+    return _compile()
 
 
 def addresses(model: mujoco.MjModel, data: mujoco.MjData) -> np.ndarray:
