@@ -37,7 +37,7 @@ MAX_IMAGE_BYTES = 32 * 2**20
 
 def add_parser(commands) -> None:
     from generation.pipeline.closed_loop import add_replanning_arguments
-    from generation.pipeline.trial import MODALITIES
+    from generation.vlm.modality import MODALITIES
     from zerowbc_envs.tasks.interaction.success import TASK_IDS
 
     run = commands.add_parser("run", help="an interaction task end to end: first view + instruction -> motion -> "
@@ -144,8 +144,9 @@ def read_image(path: str) -> np.ndarray:
 
 
 def _from_image(args, config, generate_fn, out: Path) -> int:
-    from generation.pipeline.trial import ablate, to_clip
+    from generation.pipeline.trial import to_clip
     from generation.smpl.formats import save_smpl_motion
+    from generation.vlm.modality import ablate
 
     image = read_image(args.image)
     seen_image, seen_text = ablate(image, args.instruction, config.modality)

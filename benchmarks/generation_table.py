@@ -7,12 +7,15 @@ for reference; mean ± 95 % interval over 20 repetitions (new batches and paraph
 are fixed). ``goal_m`` is the mean distance from where the motion's pelvis ends to the task's target
 (the scene's ``layout.target``, in the start frame: the seat, the point past the obstacle, where the
 box goes), over the samples that have one: the image shows where the target is, the text rarely
-does, so this is where a generator's use of the image shows. Rows are ``LABEL=FOLDER[@inputs]`` with inputs ``image+text`` (default), ``text`` (no
-image) or ``image`` (the instruction replaced by the same neutral sentence for every sample). A row whose inputs differ from those its model was
-trained on withholds them at inference only; the paper's modality ablation trains a model per input.
+does, so this is where a generator's use of the image shows. Rows are ``LABEL=FOLDER[@inputs]`` with inputs
+``image_text``, ``text`` (no image) or ``image`` (the instruction replaced by the same neutral sentence for
+every sample); without ``@`` a row gets the inputs its model was trained on (its settings' modality). A row
+whose inputs differ from those its model was trained on withholds them at inference only; the paper's
+modality ablation trains a model per input (benchmarks/generation_ablation.py). FOLDER may be a Qwen2.5-VL
+generator or the text-only baseline (generation.vlm.loading).
 
     python benchmarks/generation_table.py --dataset outputs/egosynth_v1 \\
-        --generator "ours=runs/vlm_stage2/final" --generator "ours, text only=runs/vlm_stage2/final@text" \\
+        --generator "ours=runs/vlm_stage2/final" --generator "ours, text withheld=runs/vlm_stage2/final@text" \\
         [--per-set 128] [--out outputs/generation_table]
 
 Prints markdown and writes ``generation.csv`` and ``table.md`` under --out.
@@ -33,25 +36,23 @@ import torch
 from generation.data.reader import read_split, row_motion
 from generation.evaluator.model import MotionTextEvaluator
 from generation.evaluator.scoring import score_generated, score_real
-from generation.pipeline.trial import NEUTRAL_INSTRUCTION
 from generation.smpl.motion import forward_kinematics
-from generation.vlm.model import MotionGenerator
+from generation.vlm.loading import load_generator
+from generation.vlm.modality import MODALITIES, ablate
 from zerowbc_envs.utils.atomic import atomic_write_text
 
 TEST_SETS = ("ego_interaction", "ego_general")
-INPUTS = ("image+text", "text", "image")
 COLUMNS = ("fid", "r3", "mm_dist", "diversity")
 
 
-def _row(text: str) -> tuple[str, str, str]:
+def _row(text: str) -> tuple[str, str, str | None]:
     label, sep, rest = text.partition("=")
     if not sep:
         raise argparse.ArgumentTypeError(f"--generator takes LABEL=FOLDER[@inputs], got {text!r}")
     folder, _, inputs = rest.partition("@")
-    inputs = inputs or "image+text"
-    if inputs not in INPUTS:
-        raise argparse.ArgumentTypeError(f"inputs must be one of {INPUTS}, got {inputs!r}")
-    return label, folder, inputs
+    if inputs and inputs not in MODALITIES:
+        raise argparse.ArgumentTypeError(f"inputs must be one of {MODALITIES}, got {inputs!r}")
+    return label, folder, inputs or None
 
 
 def goal_distance(motions, rows) -> float:
@@ -64,16 +65,67 @@ def goal_distance(motions, rows) -> float:
     return float(np.mean(gaps)) if gaps else float("nan")
 
 
-def generate(generator: MotionGenerator, rows, inputs: str, batch: int = 8) -> tuple[list, float]:
-    """Generated motions (one per row) and the seconds per sample."""
+def generate(generator, rows, inputs: str, batch: int = 8) -> tuple[list, float]:
+    """Generated motions (one per row, greedy, from the inputs ``inputs`` lets through) and seconds per sample."""
     motions = []
     start = time.perf_counter()
     for i in range(0, len(rows), batch):
-        chunk = rows[i:i + batch]
-        images = [None if inputs == "text" else r["image"] for r in chunk]
-        texts = [NEUTRAL_INSTRUCTION if inputs == "image" else r["instruction"] for r in chunk]
-        motions += generator.generate_motions(images, texts)
+        seen = [ablate(r["image"], r["instruction"], inputs) for r in rows[i:i + batch]]
+        motions += generator.generate_motions([image for image, _ in seen], [text for _, text in seen])
     return motions, (time.perf_counter() - start) / max(len(rows), 1)
+
+
+def test_rows(dataset: str, test_set: str, per_set: int) -> list[dict]:
+    """The first ``per_set`` test rows of one source (0: all)."""
+    table = read_split(dataset, "test", sources=[test_set])
+    return [table[i] for i in range(len(table) if not per_set else min(per_set, len(table)))]
+
+
+def real_row(evaluator, rows, test_set: str, repetitions: int) -> dict:
+    """The real test motions' own scores (FID between two halves), the table's reference row."""
+    real = [row_motion(r) for r in rows]
+    reference = score_real(evaluator, real, repetitions)
+    reference["fid"] = reference.pop("fid_halves")
+    return {"test set": test_set, "method": "real motions (FID: between halves)", "samples": len(rows),
+            "s_per_sample": 0.0, "goal_m": goal_distance(real, rows), **reference}
+
+
+def generated_row(evaluator, generator, rows, test_set: str, label: str, inputs: str | None,
+                  repetitions: int) -> dict:
+    """One generator's scores on ``rows``, from ``inputs`` (None: the modality it was trained on)."""
+    inputs = inputs or generator.settings.modality
+    real = [row_motion(r) for r in rows]
+    texts = [r["paraphrases"] or [r["instruction"]] for r in rows]
+    motions, seconds = generate(generator, rows, inputs)
+    report = score_generated(evaluator, motions, texts, real, repetitions=repetitions)
+    return {"test set": test_set, "method": f"{label} ({inputs})", "samples": len(rows), "s_per_sample": seconds,
+            "goal_m": goal_distance(motions, rows), **report}
+
+
+def markdown(results: list[dict], extra: tuple[str, ...] = ()) -> str:
+    """The rows as a markdown table (mean ± 95 % interval cells), ``extra`` columns appended verbatim."""
+    head = ["test set", "method", "samples", *COLUMNS, "goal_m", "s/sample", *extra]
+    lines = ["| " + " | ".join(head) + " |", "|---|---|---:|" + "---:|" * (len(COLUMNS) + 2) + "---|" * len(extra)]
+    for r in results:
+        lines.append("| " + " | ".join([r["test set"], r["method"], str(r["samples"]),
+                                         *(str(r[c]) if c in r else "—" for c in COLUMNS),
+                                         f"{r['goal_m']:.2f}", f"{r['s_per_sample']:.2f}",
+                                         *(str(r.get(e, "")) for e in extra)]) + " |")
+    return "\n".join(lines)
+
+
+def csv_text(results: list[dict], extra: tuple[str, ...] = ()) -> str:
+    out = io.StringIO()
+    writer = csv.writer(out)
+    writer.writerow(["test_set", "method", "samples", *(f"{c}_{p}" for c in COLUMNS for p in ("mean", "ci95")),
+                     "goal_m", "s_per_sample", *extra])
+    for r in results:
+        cells = []
+        for c in COLUMNS:
+            cells += [r[c].mean, r[c].half] if c in r else ["", ""]
+        writer.writerow([r["test set"], r["method"], r["samples"], *cells, r["goal_m"], r["s_per_sample"],
+                         *(r.get(e, "") for e in extra)])
+    return out.getvalue()
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -88,42 +140,18 @@ def main(argv: list[str] | None = None) -> int:
     torch.set_num_threads(1)
 
     evaluator = MotionTextEvaluator.from_pretrained(args.evaluator)
+    generators = {folder: load_generator(folder) for _, folder, _ in args.generator}
     results = []
     for test_set in TEST_SETS:
-        table = read_split(args.dataset, "test", sources=[test_set])
-        rows = [table[i] for i in range(len(table) if not args.per_set else min(args.per_set, len(table)))]
-        real = [row_motion(r) for r in rows]
-        texts = [r["paraphrases"] or [r["instruction"]] for r in rows]
-        reference = score_real(evaluator, real, args.repetitions)
-        reference["fid"] = reference.pop("fid_halves")
-        results.append({"test set": test_set, "method": "real motions (FID: between halves)", "samples": len(rows),
-                        "s_per_sample": 0.0, "goal_m": goal_distance(real, rows), **reference})
+        rows = test_rows(args.dataset, test_set, args.per_set)
+        results.append(real_row(evaluator, rows, test_set, args.repetitions))
         for label, folder, inputs in args.generator:
-            generator = MotionGenerator.from_pretrained(folder)
-            motions, seconds = generate(generator, rows, inputs)
-            report = score_generated(evaluator, motions, texts, real, repetitions=args.repetitions)
-            results.append({"test set": test_set, "method": f"{label} ({inputs})", "samples": len(rows),
-                            "s_per_sample": seconds, "goal_m": goal_distance(motions, rows), **report})
-
-    head = ["test set", "method", "samples", *COLUMNS, "goal_m", "s/sample"]
-    lines = ["| " + " | ".join(head) + " |", "|---|---|---:|" + "---:|" * (len(COLUMNS) + 2)]
-    for r in results:
-        lines.append("| " + " | ".join([r["test set"], r["method"], str(r["samples"]),
-                                         *(str(r[c]) if c in r else "—" for c in COLUMNS),
-                                         f"{r['goal_m']:.2f}", f"{r['s_per_sample']:.2f}"]) + " |")
+            results.append(generated_row(evaluator, generators[folder], rows, test_set, label, inputs,
+                                         args.repetitions))
     text = (f"Generated from the test splits' first images and instructions (greedy), scored by {args.evaluator}; "
-            f"mean ± 95 % interval over {args.repetitions} repetitions\n\n" + "\n".join(lines) + "\n")
+            f"mean ± 95 % interval over {args.repetitions} repetitions\n\n" + markdown(results) + "\n")
     print(text)
-    out = io.StringIO()
-    writer = csv.writer(out)
-    writer.writerow(["test_set", "method", "samples", *(f"{c}_{p}" for c in COLUMNS for p in ("mean", "ci95")),
-                     "goal_m", "s_per_sample"])
-    for r in results:
-        cells = []
-        for c in COLUMNS:
-            cells += [r[c].mean, r[c].half] if c in r else ["", ""]
-        writer.writerow([r["test set"], r["method"], r["samples"], *cells, r["goal_m"], r["s_per_sample"]])
-    atomic_write_text(Path(args.out) / "generation.csv", out.getvalue())
+    atomic_write_text(Path(args.out) / "generation.csv", csv_text(results))
     atomic_write_text(Path(args.out) / "table.md", text)
     return 0
 

@@ -66,6 +66,12 @@ STEPS: tuple[Step, ...] = (
           "--out", "{out}/generation"),
          ("--dataset", "{dataset}", "--generator", "tiny=checkpoints/generator_tiny_cpu", "--per-set", "64",
           "--repetitions", "2", "--out", "{out}/generation")),
+    # Trains its nine runs (about an hour on 2 cores) unless --runs already holds them.
+    Step("generation_ablation", "generation_ablation.py",
+         ("--dataset", "{dataset}", "--runs", "{out}/generation_ablation_runs", "--out", "{out}/generation_ablation"),
+         ("--dataset", "{dataset}", "--runs", "{out}/generation_ablation_runs", "--stage1-steps", "4",
+          "--stage2-epochs", "1", "--ground-epochs", "1", "--per-set", "64", "--repetitions", "2",
+          "--out", "{out}/generation_ablation"), timeout_s=3 * 3600.0),
     Step("generation_latency", "generation_latency.py", ("--dataset", "{dataset}"),
          ("--dataset", "{dataset}", "--repeats", "2")),
     Step("moved_object", "generation_moved_object.py", ("--dataset", "{dataset}"),

@@ -172,7 +172,8 @@ def run_unit(task: str, seed: int, wanted: list[str]) -> list[dict]:
     """The wanted conditions of one trial, as result records."""
     from generation.data.procedural import generate_with_info
     from generation.pipeline.tasks import sample_trial
-    from generation.pipeline.trial import ablate, to_clip
+    from generation.pipeline.trial import to_clip
+    from generation.vlm.modality import ablate
 
     config, retargeter = _STATE["config"], _STATE["retargeter"]
     trial, image = sample_trial(task, seed, _STATE["renderer"])

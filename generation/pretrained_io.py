@@ -11,11 +11,12 @@ ValueError line naming the folder.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import shutil
 import tempfile
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any, TypeVar
 
@@ -31,19 +32,27 @@ M = TypeVar("M", bound=torch.nn.Module)
 
 
 def write_folder(directory: str | os.PathLike, doc: dict[str, Any], state: dict[str, torch.Tensor]) -> Path:
+    with atomic_folder(directory) as tmp:
+        (tmp / CONFIG_NAME).write_text(json.dumps(doc, indent=2, sort_keys=True) + "\n")
+        tensors = {k: v.detach().cpu().contiguous() for k, v in state.items()}
+        save_file(tensors, str(tmp / WEIGHTS_NAME), metadata={"format": str(doc.get("format", ""))})
+    return Path(directory)
+
+
+@contextlib.contextmanager
+def atomic_folder(directory: str | os.PathLike) -> Iterator[Path]:
+    """A temporary sibling of ``directory`` to fill; it replaces ``directory`` when the block ends, and is
+    removed instead when the block raises (the old folder stays intact)."""
     target = Path(directory)
     target.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(dir=target.parent, prefix=f".{target.name}.", suffix=".tmp"))
     try:
-        (tmp / CONFIG_NAME).write_text(json.dumps(doc, indent=2, sort_keys=True) + "\n")
-        tensors = {k: v.detach().cpu().contiguous() for k, v in state.items()}
-        save_file(tensors, str(tmp / WEIGHTS_NAME), metadata={"format": str(doc.get("format", ""))})
+        yield tmp
         os.chmod(tmp, 0o755)
         replace_folder(tmp, target)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
-    return target
 
 
 def replace_folder(tmp: Path, target: Path) -> None:

@@ -50,10 +50,11 @@ from generation.data.scene_props import StagedScene, compose_pose, place
 from generation.pipeline.dynamic import Displacement, PropMove, moved_goal, plan_move
 from generation.pipeline.splice import canonical_start, place_motion, splice
 from generation.pipeline.tasks import Trial
-from generation.pipeline.trial import PipelineConfig, Policy, TrackedTrial, ablate, scene_retargeter, to_clip
+from generation.pipeline.trial import PipelineConfig, Policy, TrackedTrial, scene_retargeter, to_clip
 from generation.pipeline.worlds import KinematicWorld, PhysicalWorld
 from generation.retarget.ik import Retargeter
 from generation.smpl.motion import SMPLMotion
+from generation.vlm.modality import ablate
 from zerowbc_envs.motion.clip import MotionClip
 from zerowbc_envs.scene.layout import SceneSpec
 from zerowbc_envs.tasks.interaction.record import clip_body_track

@@ -32,6 +32,7 @@ from generation.retarget.ik import Retargeter
 from generation.retarget.mapping import RetargetConfig
 from generation.smpl import skeleton
 from generation.smpl.motion import SMPLMotion, forward_kinematics
+from generation.vlm.modality import ablate, check_modality
 from zerowbc_envs.motion.clip import MotionClip, hold_last_frame
 from zerowbc_envs.scene.layout import SceneSpec
 from zerowbc_envs.scene.pool import pool_body_name
@@ -41,9 +42,6 @@ from zerowbc_envs.tasks.tracking.config import ResetNoiseConfig, TerminationConf
 from zerowbc_envs.tasks.tracking.env import G1InteractiveTrackingEnv
 from zerowbc_envs.tasks.tracking.rendering import OffscreenRenderer
 
-MODALITIES: tuple[str, ...] = ("image_text", "text", "image")
-# The image-only rows replace every instruction by this one sentence (the prompt needs some text).
-NEUTRAL_INSTRUCTION = "do what the scene in front of you calls for"
 Policy = Callable[[Any, dict], np.ndarray]  # (env, observation) -> action, as agents.policies
 
 
@@ -66,8 +64,7 @@ class PipelineConfig:
     render_size: tuple[int, int] = (360, 480)
 
     def __post_init__(self) -> None:
-        if self.modality not in MODALITIES:
-            raise ValueError(f"modality must be one of {MODALITIES}, got {self.modality!r}")
+        check_modality(self.modality)
         if self.max_tokens is not None and not (isinstance(self.max_tokens, int) and 1 <= self.max_tokens <= 1000):
             raise ValueError(f"max_tokens must be an integer in 1..1000 or None, got {self.max_tokens!r}")
         if not (np.isfinite(self.hold_s) and 0 <= self.hold_s <= 30):
@@ -119,13 +116,6 @@ GenerateFn = Callable[[np.ndarray | None, str, int | None], Generated]  # (image
 def local_generation(generator) -> GenerateFn:
     """Generation in this process, with a :class:`generation.vlm.model.MotionGenerator`."""
     return lambda image, instruction, max_tokens: generate(generator, image, instruction, max_tokens)
-
-
-def ablate(image: np.ndarray | None, instruction: str, modality: str) -> tuple[np.ndarray | None, str]:
-    """What the generator sees under a modality of the paper's ablation."""
-    if modality not in MODALITIES:
-        raise ValueError(f"modality must be one of {MODALITIES}, got {modality!r}")
-    return (None if modality == "text" else image), (NEUTRAL_INSTRUCTION if modality == "image" else instruction)
 
 
 def generate(generator, image: np.ndarray | None, instruction: str, max_tokens: int | None = None) -> Generated:

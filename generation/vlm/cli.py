@@ -22,7 +22,7 @@ from zerowbc_envs import cli as env_cli
 
 logger = logging.getLogger(__name__)
 
-_OVERRIDES = (("stage", str), ("model", str), ("motion_tokenizer", str), ("epochs", int), ("batch_size", int),
+_OVERRIDES = (("stage", str), ("model", str), ("modality", str), ("motion_tokenizer", str), ("epochs", int), ("batch_size", int),
               ("grad_accumulation", int), ("lr", float), ("weight_decay", float), ("warmup_steps", int),
               ("schedule", str), ("grad_clip", float), ("precision", str), ("train_mode", str), ("lora_rank", int),
               ("lora_alpha", int), ("text_vocab_size", int), ("device", str), ("seed", int), ("torch_threads", int),
@@ -43,7 +43,7 @@ def cmd_train(args: argparse.Namespace) -> int:
                           fresh=lambda o: tr.VLMTrainConfig.preset(args.preset, **o),
                           default_out_dir=tr.TRAIN_PRESETS[args.preset].out_dir)
     # The starting folders are checked before the run folder is touched, too.
-    if not args.resume and config.model != "tiny" and not (Path(config.model) / "config.json").is_file():
+    if not args.resume and config.model not in tr.NEW_MODELS and not (Path(config.model) / "config.json").is_file():
         raise env_cli.CLIError(f"--model {config.model} is not a model folder (no config.json); stage 2 starts "
                                f"from a stage-1 run's final/ folder")
     if not args.resume and config.motion_tokenizer and not Path(config.motion_tokenizer).is_dir():

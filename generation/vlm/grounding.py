@@ -343,6 +343,7 @@ class GroundingTrainer:
 
     def train_step(self) -> dict[str, float]:
         cfg = self.config
+        started = time.perf_counter()
         lr = cfg.learning_rate(self.step, self.total_steps)
         for group in self.optimizer.param_groups:
             group["lr"] = lr
@@ -356,7 +357,8 @@ class GroundingTrainer:
         grad_norm = torch.nn.utils.clip_grad_norm_(list(self.parameters.values()), 1.0)
         self.optimizer.step()
         return {"loss": float(terms["total"].detach()), "coverage": float(terms["coverage"].detach()),
-                "position": float(terms["position"].detach()), "lr": lr, "grad_norm": float(grad_norm)}
+                "position": float(terms["position"].detach()), "lr": lr, "grad_norm": float(grad_norm),
+                "seconds": time.perf_counter() - started}
 
     @torch.no_grad()
     def evaluate(self, rows: GroundingRows, batch: int = 64) -> dict[str, float]:

@@ -104,6 +104,24 @@ class PromptSample:
         return self.pixel_values is not None
 
 
+def special_ids(tokenizer) -> frozenset[int]:
+    """Ids of the tokenizer's special tokens (chat, vision, motion)."""
+    return frozenset(i for i, t in tokenizer.added_tokens_decoder.items() if t.special)
+
+
+def check_instruction(tokenizer, instruction: str, special: frozenset[int]) -> None:
+    """Refuse an empty or overlong instruction, or one that tokenizes to a special token (ids ``special``)."""
+    if not isinstance(instruction, str) or not instruction.strip():
+        raise ValueError("the instruction must be a non-empty string")
+    if len(instruction) > MAX_INSTRUCTION_CHARS:
+        raise ValueError(f"the instruction has {len(instruction)} characters (limit {MAX_INSTRUCTION_CHARS})")
+    # A special token typed into the instruction would end the turn early or shift the image or the
+    # answer: refuse it rather than let text steer the template.
+    own = tokenizer(instruction, add_special_tokens=False)["input_ids"]
+    if any(i in special for i in own):
+        raise ValueError("the instruction contains chat, vision or motion special tokens")
+
+
 class PromptBuilder:
     """Turns (instruction, image or None, motion codes) into a PromptSample for one tokenizer and image size."""
 
@@ -117,19 +135,11 @@ class PromptBuilder:
         self.image_token_id = ids[IMAGE_PAD]
         self.video_token_id = ids[VIDEO_PAD]
         self.merge_size = int(processor.merge_size)
-        self._special_ids = frozenset(i for i, t in tokenizer.added_tokens_decoder.items() if t.special)
+        self._special_ids = special_ids(tokenizer)
 
     def prompt_ids(self, instruction: str, image_tokens: int | None) -> list[int]:
         """Token ids of the rendered prompt (ending with ``<motion_start>``)."""
-        if not isinstance(instruction, str) or not instruction.strip():
-            raise ValueError("the instruction must be a non-empty string")
-        if len(instruction) > MAX_INSTRUCTION_CHARS:
-            raise ValueError(f"the instruction has {len(instruction)} characters (limit {MAX_INSTRUCTION_CHARS})")
-        # A special token typed into the instruction would end the turn early or shift the image or the
-        # answer: refuse it rather than let text steer the template.
-        own = self.tokenizer(instruction, add_special_tokens=False)["input_ids"]
-        if any(i in self._special_ids for i in own):
-            raise ValueError("the instruction contains chat, vision or motion special tokens")
+        check_instruction(self.tokenizer, instruction, self._special_ids)
         ids = self.tokenizer(render_prompt(instruction, image_tokens, self.system_prompt),
                              add_special_tokens=False)["input_ids"]
         if sum(i == self.image_token_id for i in ids) != (image_tokens or 0) or ids[-1] != self.vocab.start_id:

@@ -28,9 +28,7 @@ import contextlib
 import dataclasses
 import json
 import os
-import shutil
-import tempfile
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -38,14 +36,12 @@ from typing import Any
 import numpy as np
 import torch
 from PIL import Image
-from transformers import GenerationConfig, LogitsProcessorList, Qwen2_5_VLConfig, Qwen2_5_VLForConditionalGeneration
+from transformers import GenerationConfig, Qwen2_5_VLConfig, Qwen2_5_VLForConditionalGeneration
 from transformers.utils import logging as hf_logging
 
-from generation.pretrained_io import replace_folder
-from generation.smpl.motion import SMPLMotion
+from generation.pretrained_io import atomic_folder
 from generation.tokenizer.model import MotionVQVAE
 from generation.vlm.config import GeneratorArch, token_ids
-from generation.vlm.decoding import MotionTokenConstraint, MotionTokens, generation_config, parse_answer
 from generation.vlm.inputs import (
     QWEN_MAX_PIXELS,
     QWEN_MIN_PIXELS,
@@ -56,6 +52,8 @@ from generation.vlm.inputs import (
     collate,
     image_processor,
 )
+from generation.vlm.modality import check_modality
+from generation.vlm.motion_lm import MotionTokenLM
 from generation.vlm.text_tokenizer import DEFAULT_SYSTEM_PROMPT, ENDOFTEXT, load_text_tokenizer
 from generation.vlm.vocab import MotionVocab, VocabError, add_motion_tokens, resize_embeddings
 
@@ -76,6 +74,7 @@ class GeneratorSettings:
     min_pixels: int = TINY_MIN_PIXELS
     system_prompt: str = DEFAULT_SYSTEM_PROMPT
     max_tokens: int = 150  # default cap on the codes of one answer: 20 s at 7.5 tokens/s
+    modality: str = "image_text"  # the inputs it was trained on (generation.vlm.modality)
 
     def __post_init__(self) -> None:
         for name in ("max_pixels", "min_pixels", "max_tokens"):
@@ -86,6 +85,7 @@ class GeneratorSettings:
             raise ValueError("GeneratorSettings.min_pixels exceeds max_pixels")
         if not isinstance(self.system_prompt, str) or not self.system_prompt.strip():
             raise ValueError("GeneratorSettings.system_prompt must be a non-empty string")
+        check_modality(self.modality)
 
     @classmethod
     def from_dict(cls, data: Any) -> GeneratorSettings:
@@ -125,7 +125,7 @@ def parameter_counts(model: Qwen2_5_VLForConditionalGeneration) -> dict[str, int
             "trainable": trainable, "frozen": total - trainable, "total": total}
 
 
-class MotionGenerator:
+class MotionGenerator(MotionTokenLM):
     """Qwen2.5-VL + motion vocabulary + VQ-VAE decoder. Build with :meth:`from_config` or :meth:`from_pretrained`."""
 
     def __init__(self, model: Qwen2_5_VLForConditionalGeneration, tokenizer, motion_tokenizer: MotionVQVAE,
@@ -177,21 +177,21 @@ class MotionGenerator:
         root = Path(directory)
         if not (root / "config.json").is_file():
             raise ValueError(f"{root}: no config.json; not a model folder")
-        doc = _read_settings(root)
+        doc = read_settings(root)
         if motion_tokenizer is None:
             if not (root / MOTION_TOKENIZER_DIR).is_dir():
                 raise ValueError(f"{root}: no {MOTION_TOKENIZER_DIR}/ folder; pass motion_tokenizer=")
             motion_tokenizer = root / MOTION_TOKENIZER_DIR
         if not isinstance(motion_tokenizer, MotionVQVAE):
             motion_tokenizer = MotionVQVAE.from_pretrained(str(motion_tokenizer), device=device)
-        saved_k = _read_codebook_size(root)
+        saved_k = read_codebook_size(root)
         if saved_k is not None and saved_k != motion_tokenizer.config.codebook_size:
             raise ValueError(f"{root}: the generator was trained on {saved_k} motion codes, the motion "
                              f"tokenizer has {motion_tokenizer.config.codebook_size}")
         if settings is None:
             settings = doc if doc is not None else _qwen_settings(root)
         tokenizer = load_text_tokenizer(root)
-        with _quiet_progress():
+        with quiet_progress():
             model = Qwen2_5_VLForConditionalGeneration.from_pretrained(str(root), dtype=dtype, local_files_only=True)
         vocab, added = add_motion_tokens(tokenizer, motion_tokenizer.config.codebook_size)
         if added:
@@ -203,24 +203,7 @@ class MotionGenerator:
 
     def save_pretrained(self, directory: str | os.PathLike) -> Path:
         """Write the folder described in the module docstring (atomically: a reader never sees half of it)."""
-        target = Path(directory)
-        target.parent.mkdir(parents=True, exist_ok=True)
-        tmp = Path(tempfile.mkdtemp(dir=target.parent, prefix=f".{target.name}.", suffix=".tmp"))
-        try:
-            with _quiet_progress():
-                self.model.save_pretrained(str(tmp))
-            self.tokenizer.save_pretrained(str(tmp))
-            self.image_processor.save_pretrained(str(tmp))
-            self.motion_tokenizer.save_pretrained(str(tmp / MOTION_TOKENIZER_DIR))
-            doc = {"format": FORMAT, "version": VERSION, "settings": dataclasses.asdict(self.settings),
-                   "codebook_size": self.vocab.codebook_size, "motion_start_id": self.vocab.start_id}
-            (tmp / SETTINGS_NAME).write_text(json.dumps(doc, indent=2, sort_keys=True) + "\n")
-            os.chmod(tmp, 0o755)
-            replace_folder(tmp, target)
-        except BaseException:
-            shutil.rmtree(tmp, ignore_errors=True)
-            raise
-        return target
+        return write_generator_folder(directory, self, FORMAT, extra=self.image_processor.save_pretrained)
 
     # -- training ------------------------------------------------------------------------------
     def freeze_vision(self) -> dict[str, int]:
@@ -230,10 +213,6 @@ class MotionGenerator:
 
     def parameter_counts(self) -> dict[str, int]:
         return parameter_counts(self.model)
-
-    @property
-    def device(self) -> torch.device:
-        return self.model.device
 
     def sample(self, instruction: str, image: ImageInput = None, codes: Sequence[int] | np.ndarray | None = None,
                prefix_codes: Sequence[int] | np.ndarray | None = None) -> PromptSample:
@@ -264,90 +243,27 @@ class MotionGenerator:
             raise ValueError("loss needs a batch of training samples (with labels)")
         return self.model(**batch).loss
 
-    # -- generation ----------------------------------------------------------------------------
-    @torch.no_grad()
-    def generate_tokens_batch(self, images: Sequence[ImageInput], instructions: Sequence[str], mode: str = "greedy",
-                              temperature: float = 1.0, top_k: int = 0, max_tokens: int | None = None,
-                              prefix_codes: Sequence[Sequence[int] | np.ndarray] | None = None,
-                              horizon: int | None = None, seed: int | None = None) -> list[MotionTokens]:
-        """Motion codes for each (image or None, instruction), decoded together.
-
-        Full mode: up to ``max_tokens`` codes (default ``settings.max_tokens``), at least one, ending at
-        ``<motion_end>``. Short-horizon mode (``horizon``): at most ``horizon`` *new* codes continuing the
-        answer after ``prefix_codes`` (already generated, fed back as the answer's start); zero new codes
-        (an immediate ``<motion_end>``) is allowed once a prefix exists. ``seed`` makes sampling
-        reproducible without touching the global RNG.
-        """
-        if len(images) != len(instructions):
-            raise ValueError(f"{len(images)} images for {len(instructions)} instructions")
-        if not instructions:
-            return []
-        prefixes = [np.zeros(0, np.int64)] * len(instructions) if prefix_codes is None else \
-            [np.asarray(p, np.int64).reshape(-1) for p in prefix_codes]
-        if len(prefixes) != len(instructions):
-            raise ValueError(f"{len(prefixes)} prefixes for {len(instructions)} instructions")
-        if horizon is None:
-            if prefix_codes is not None:
-                raise ValueError("prefix_codes need a horizon (the short-horizon mode)")
-            cap = self.settings.max_tokens if max_tokens is None else max_tokens
-            min_codes = 1
-        else:
-            if not isinstance(horizon, int) or horizon < 1:
-                raise ValueError(f"horizon must be a positive integer, got {horizon!r}")
-            cap = horizon
-            # A continuation may end at once, a fresh answer may not; rows differ only when prefixes do.
-            min_codes = 0 if all(len(p) for p in prefixes) else 1
-        samples = [self.sample(text, image, prefix_codes=p) for image, text, p in zip(images, instructions, prefixes)]
-        batch = self.collate(samples, padding_side="left")
-        width = batch["input_ids"].shape[1]
-        config = generation_config(self.vocab, self.pad_id, cap, mode=mode, temperature=temperature, top_k=top_k)
-        constraint = LogitsProcessorList([MotionTokenConstraint(self.vocab, width, min_codes=min_codes)])
-        with torch.random.fork_rng(devices=[] if self.device.type == "cpu" else [self.device]):
-            if seed is not None:
-                torch.manual_seed(seed)
-            out = self.model.generate(**batch, generation_config=config, logits_processor=constraint)
-        return [parse_answer(row[width:], self.vocab) for row in out]
-
-    def generate_tokens(self, image: ImageInput, instruction: str, mode: str = "greedy", temperature: float = 1.0,
-                        top_k: int = 0, max_tokens: int | None = None,
-                        prefix_codes: Sequence[int] | np.ndarray | None = None, horizon: int | None = None,
-                        seed: int | None = None) -> MotionTokens:
-        """The motion codes for one image (or None: text only) and instruction (see generate_tokens_batch)."""
-        prefixes = None if prefix_codes is None else [prefix_codes]
-        if horizon is not None and prefixes is None:
-            prefixes = [np.zeros(0, np.int64)]
-        return self.generate_tokens_batch([image], [instruction], mode=mode, temperature=temperature, top_k=top_k,
-                                          max_tokens=max_tokens, prefix_codes=prefixes, horizon=horizon,
-                                          seed=seed)[0]
-
-    def decode_codes(self, codes: Sequence[int] | np.ndarray, text: str = "",
-                     start_xy: np.ndarray | None = None) -> SMPLMotion:
-        """Codes (N,) -> the SMPLMotion of 4N frames at the tokenizer's fps (30), starting at the origin."""
-        arr = np.asarray(codes, dtype=np.int64).reshape(-1)
-        if arr.size == 0:
-            raise ValueError("no motion codes to decode (an empty answer has no motion)")
-        motion = self.motion_tokenizer.decode(arr, fps=self.motion_tokenizer.config.fps, start_xy=start_xy)
-        motion.text = text
-        return motion
-
-    def generate_motions(self, images: Sequence[ImageInput], instructions: Sequence[str], mode: str = "greedy",
-                         temperature: float = 1.0, top_k: int = 0, max_tokens: int | None = None,
-                         seed: int | None = None) -> list[SMPLMotion]:
-        """One decoded SMPLMotion per (image or None, instruction), generated as one batch."""
-        answers = self.generate_tokens_batch(images, instructions, mode=mode, temperature=temperature, top_k=top_k,
-                                             max_tokens=max_tokens, seed=seed)
-        return [self.decode_codes(a.codes, text=t) for a, t in zip(answers, instructions)]
-
-    def generate_motion(self, image: ImageInput, instruction: str, mode: str = "greedy", temperature: float = 1.0,
-                        top_k: int = 0, max_tokens: int | None = None, seed: int | None = None) -> SMPLMotion:
-        """The SMPLMotion (30 fps, 4 frames per generated code) for one image (or None) and instruction."""
-        return self.generate_motions([image], [instruction], mode=mode, temperature=temperature, top_k=top_k,
-                                     max_tokens=max_tokens, seed=seed)[0]
-
 
 # -- folder helpers ----------------------------------------------------------------------------
+def write_generator_folder(directory: str | os.PathLike, generator: MotionTokenLM, fmt: str,
+                           extra: Callable[[str], Any] | None = None) -> Path:
+    """Model, tokenizer, motion tokenizer and generator.json (format ``fmt``) written to ``directory``
+    atomically (a reader never sees half of it); ``extra(folder)`` writes anything else (the image processor)."""
+    with atomic_folder(directory) as tmp:
+        with quiet_progress():
+            generator.model.save_pretrained(str(tmp))
+        generator.tokenizer.save_pretrained(str(tmp))
+        if extra is not None:
+            extra(str(tmp))
+        generator.motion_tokenizer.save_pretrained(str(tmp / MOTION_TOKENIZER_DIR))
+        doc = {"format": fmt, "version": VERSION, "settings": dataclasses.asdict(generator.settings),
+               "codebook_size": generator.vocab.codebook_size, "motion_start_id": generator.vocab.start_id}
+        (tmp / SETTINGS_NAME).write_text(json.dumps(doc, indent=2, sort_keys=True) + "\n")
+    return Path(directory)
+
+
 @contextlib.contextmanager
-def _quiet_progress() -> Iterator[None]:
+def quiet_progress() -> Iterator[None]:
     # A progress bar per shard is noise in a trainer's log; restore the caller's setting after.
     was_on = hf_logging.is_progress_bar_enabled()
     hf_logging.disable_progress_bar()
@@ -365,7 +281,7 @@ def _check_token_ids(config: Qwen2_5_VLConfig, tokenizer) -> None:
             raise ValueError(f"model config {key} = {getattr(config, key)}, the tokenizer's is {ids[key]}")
 
 
-def _read_json(path: Path) -> Any:
+def read_json_file(path: Path) -> Any:
     if path.stat().st_size > MAX_JSON_BYTES:
         raise ValueError(f"{path}: larger than {MAX_JSON_BYTES} bytes")
     try:
@@ -374,13 +290,13 @@ def _read_json(path: Path) -> Any:
         raise ValueError(f"{path}: invalid JSON ({exc})") from None
 
 
-def _read_settings(root: Path) -> GeneratorSettings | None:
+def read_settings(root: Path, fmt: str = FORMAT) -> GeneratorSettings | None:
     path = root / SETTINGS_NAME
     if not path.is_file():
         return None
-    doc = _read_json(path)
-    if not isinstance(doc, dict) or doc.get("format") != FORMAT:
-        raise ValueError(f"{path}: not a {FORMAT} file")
+    doc = read_json_file(path)
+    if not isinstance(doc, dict) or doc.get("format") != fmt:
+        raise ValueError(f"{path}: not a {fmt} file")
     if doc.get("version") != VERSION:
         raise ValueError(f"{path}: unsupported version {doc.get('version')!r} (expected {VERSION})")
     try:
@@ -389,11 +305,11 @@ def _read_settings(root: Path) -> GeneratorSettings | None:
         raise ValueError(f"{path}: {exc}") from None
 
 
-def _read_codebook_size(root: Path) -> int | None:
+def read_codebook_size(root: Path) -> int | None:
     path = root / SETTINGS_NAME
     if not path.is_file():
         return None
-    k = _read_json(path).get("codebook_size")
+    k = read_json_file(path).get("codebook_size")
     if not isinstance(k, int) or isinstance(k, bool) or k < 1:
         raise ValueError(f"{path}: codebook_size must be a positive integer, got {k!r}")
     return k
@@ -404,7 +320,7 @@ def _qwen_settings(root: Path) -> GeneratorSettings:
     low, high = QWEN_MIN_PIXELS, QWEN_MAX_PIXELS
     path = root / PREPROCESSOR_NAME
     if path.is_file():
-        doc = _read_json(path)
+        doc = read_json_file(path)
         if isinstance(doc, dict):
             size = doc.get("size") if isinstance(doc.get("size"), dict) else {}
             low = int(doc.get("min_pixels", size.get("shortest_edge", low)))

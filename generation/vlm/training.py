@@ -5,8 +5,12 @@
 
 Stage 1 (the paper's Nymeria + HumanML3D) trains on ``ego_general`` + ``text_only`` rows, stage 2 (its
 self-collected data) on ``ego_interaction``. ``model="tiny"`` builds the CPU model, its BPE trained on
-every training instruction and paraphrase; any other value is a folder for MotionGenerator.from_pretrained
-(stage 1's ``final/``, or a plain Qwen2.5-VL folder plus ``motion_tokenizer``).
+every training instruction and paraphrase; ``model="tiny-gpt"`` builds the text-only MotionGPT-style
+baseline of the same size and tokens (generation.vlm.text_gpt; modality "text"); any other value is a
+folder for generation.vlm.loading.load_generator (stage 1's ``final/``, or a plain Qwen2.5-VL folder
+plus ``motion_tokenizer``). ``modality`` ("image_text", "text", "image") is what every sample shows the
+model (generation.vlm.modality: the paper's modality ablation trains a model per input); it is
+recorded in the trained folder's settings.
 
 Data: the split stays an in-memory ``datasets.Dataset``; every motion is encoded to VQ-VAE codes once at
 start (kept per row id); images are decoded and processed, prompts tokenized, per batch inside the step.
@@ -54,7 +58,11 @@ from generation.training_state import (
     save_state,
     saved_run_config,
 )
+from generation.vlm.loading import load_generator
+from generation.vlm.modality import MODALITIES, ablate
 from generation.vlm.model import MotionGenerator
+from generation.vlm.motion_lm import MotionTokenLM
+from generation.vlm.text_gpt import TextMotionGPT
 from zerowbc_envs.utils.atomic import atomic_write_text
 
 logger = logging.getLogger(__name__)
@@ -71,7 +79,8 @@ ROW_COLUMNS = ["id", "source", "instruction", "paraphrases", "image", "pose", "t
 LORA_TARGETS = ("q_proj", "k_proj", "v_proj", "o_proj", "gate_proj", "up_proj", "down_proj")
 
 
-_CHOICES = {"stage": STAGES, "schedule": ("cosine", "constant"), "precision": ("auto", "fp32"),
+NEW_MODELS = ("tiny", "tiny-gpt")  # built fresh by the run (written to initial/), not read from a folder
+_CHOICES = {"stage": STAGES, "modality": MODALITIES, "schedule": ("cosine", "constant"), "precision": ("auto", "fp32"),
             "train_mode": ("decoder", "lora")}
 _MIN_INT = {"epochs": 1, "batch_size": 1, "grad_accumulation": 1, "checkpoint_every": 1, "lora_rank": 1,
             "lora_alpha": 1, "text_vocab_size": 257, "warmup_steps": 0, "max_train_samples": 0, "seed": 0,
@@ -86,7 +95,8 @@ class VLMTrainConfig:
     out_dir: str = "runs/vlm_stage1"
     stage: str = "stage1"
     sources: tuple[str, ...] = ()  # () -> the stage's (STAGE_SOURCES)
-    model: str = "tiny"  # "tiny" (a new CPU model) or a MotionGenerator / Qwen2.5-VL folder
+    model: str = "tiny"  # "tiny" (a new CPU model), "tiny-gpt" (the text-only baseline) or a model folder
+    modality: str = "image_text"  # what each sample shows the model: "image_text", "text" or "image"
     motion_tokenizer: str = ""  # VQ-VAE folder; "" -> the model folder's motion_tokenizer/
     text_vocab_size: int = 1024  # BPE size of the tiny model's text tokenizer
     epochs: int = 20
@@ -123,8 +133,11 @@ class VLMTrainConfig:
         object.__setattr__(self, "sources", sources)
         if not isinstance(self.model, str) or not self.model.strip():
             raise ValueError("vlm training: model must be 'tiny' or a model folder")
-        if self.stage == "stage2" and self.model == "tiny":
+        if self.stage == "stage2" and self.model in NEW_MODELS:
             raise ValueError("vlm training: stage 2 fine-tunes stage 1's model; pass model=<stage 1 run>/final")
+        if self.model == "tiny-gpt" and (self.modality != "text" or self.train_mode != "decoder"):
+            raise ValueError("vlm training: the text-only baseline (tiny-gpt) trains with modality 'text' and "
+                             "train_mode 'decoder'")
         for name, low in _MIN_INT.items():
             value = getattr(self, name)
             if not isinstance(value, int) or isinstance(value, bool) or value < low:
@@ -239,15 +252,19 @@ def tiny_text_corpus(dataset: str) -> list[str]:
     return [*table["instruction"], *(t for row in table["paraphrases"] for t in row)]
 
 
-def build_tiny_generator(dataset: str, motion_tokenizer: str, text_vocab_size: int) -> MotionGenerator:
+def build_tiny_generator(dataset: str, motion_tokenizer: str, text_vocab_size: int,
+                         kind: str = "tiny") -> MotionTokenLM:
     """A new tiny generator (random weights: seed torch first) around the VQ-VAE folder ``motion_tokenizer``,
-    its BPE trained on the dataset's training instructions (:func:`tiny_text_corpus`)."""
+    its BPE trained on the dataset's training instructions (:func:`tiny_text_corpus`): the Qwen2.5-VL
+    (``kind="tiny"``) or the text-only GPT-2 baseline of the same width and depth (``"tiny-gpt"``)."""
     from generation.tokenizer.model import MotionVQVAE
     from generation.vlm.config import GeneratorArch
     from generation.vlm.text_tokenizer import train_text_tokenizer
 
     vqvae = MotionVQVAE.from_pretrained(motion_tokenizer)
     text = train_text_tokenizer(tiny_text_corpus(dataset), text_vocab_size, vqvae.config.codebook_size)
+    if kind == "tiny-gpt":
+        return TextMotionGPT.from_config(text, vqvae, dtype=torch.float32)
     return MotionGenerator.from_config(GeneratorArch.preset("tiny"), text, vqvae, dtype=torch.float32)
 
 
@@ -309,26 +326,34 @@ class VLMTrainer:
 
     # -- the model -----------------------------------------------------------------------------
     def _prepare_start(self) -> Path:
-        """The folder the run starts from: ``model`` itself, or (tiny) a new model written to ``initial/``."""
+        """The folder the run starts from: ``model`` itself, or (tiny, tiny-gpt) a new model in ``initial/``."""
         cfg = self.config
-        if cfg.model != "tiny":
+        if cfg.model not in NEW_MODELS:
             if not (Path(cfg.model) / "config.json").is_file():
                 raise ValueError(f"vlm training: {cfg.model} is not a model folder (no config.json)")
             return Path(cfg.model).resolve()
         if not cfg.motion_tokenizer:
-            raise ValueError("vlm training: model 'tiny' needs motion_tokenizer (a VQ-VAE folder)")
-        generator = build_tiny_generator(cfg.dataset, cfg.motion_tokenizer, cfg.text_vocab_size)
+            raise ValueError(f"vlm training: model {cfg.model!r} needs motion_tokenizer (a VQ-VAE folder)")
+        generator = build_tiny_generator(cfg.dataset, cfg.motion_tokenizer, cfg.text_vocab_size, kind=cfg.model)
         return generator.save_pretrained(self.out_dir / INITIAL_DIR).resolve()
 
-    def _load_generator(self) -> MotionGenerator:
+    def _load_generator(self) -> MotionTokenLM:
         cfg = self.config
         if not (self.start_folder / "config.json").is_file():
             raise StateError(f"the run starts from {self.start_folder}, which is no longer a model folder")
         # A tiny run's initial/ folder holds its own VQ-VAE; a Qwen folder needs the configured one.
-        vqvae = None if cfg.model == "tiny" or not cfg.motion_tokenizer else cfg.motion_tokenizer
+        vqvae = None if cfg.model in NEW_MODELS or not cfg.motion_tokenizer else cfg.motion_tokenizer
         # FP32 master weights whatever the folder holds; autocast gives BF16 compute on a GPU.
-        generator = MotionGenerator.from_pretrained(self.start_folder, motion_tokenizer=vqvae, dtype=torch.float32,
-                                                    device=self.device, seed=cfg.seed)
+        generator = load_generator(self.start_folder, motion_tokenizer=vqvae, dtype=torch.float32,
+                                   device=self.device, seed=cfg.seed)
+        started = generator.settings.modality
+        if started != "image_text" and started != cfg.modality:
+            raise ValueError(f"vlm training: {self.start_folder} was trained on modality {started!r}; continue it "
+                             f"with modality {started!r}")
+        if isinstance(generator, TextMotionGPT) and (cfg.modality != "text" or cfg.train_mode != "decoder"):
+            raise ValueError(f"vlm training: {self.start_folder} is the text-only baseline; train it with "
+                             f"modality 'text' and train_mode 'decoder'")
+        generator.settings = dataclasses.replace(generator.settings, modality=cfg.modality)
         generator.freeze_vision()
         if cfg.train_mode == "lora":
             generator.model = _with_lora(generator.model, cfg)
@@ -370,8 +395,10 @@ class VLMTrainer:
     def _micro_batches(self, pick: np.ndarray, texts: list[str]) -> list[dict[str, torch.Tensor]]:
         """The step's inputs, built now: images decoded and resized, prompts tokenized, codes from the cache."""
         images = self.rows.table[[int(i) for i in pick]]["image"]
-        samples = [self.generator.sample(text, image, codes=self.rows.codes[self.rows.ids[i]])
-                   for i, text, image in zip(pick, texts, images)]
+        samples = []
+        for i, text, image in zip(pick, texts, images):
+            seen_image, seen_text = ablate(image, text, self.config.modality)
+            samples.append(self.generator.sample(seen_text, seen_image, codes=self.rows.codes[self.rows.ids[i]]))
         size = self.config.batch_size
         return [self.generator.collate(samples[k:k + size]) for k in range(0, len(samples), size)]
 

@@ -11,7 +11,8 @@ import pytest
 from agents.cli import main
 from agents.policies import FeedforwardPolicy
 from generation.pipeline.tasks import TASK_SCENES, sample_trial
-from generation.pipeline.trial import NEUTRAL_INSTRUCTION, PipelineConfig, local_generation, run_trial
+from generation.pipeline.trial import PipelineConfig, local_generation, run_trial
+from generation.vlm.modality import NEUTRAL_INSTRUCTION
 from zerowbc_envs.tasks.interaction.success import TASK_IDS
 
 

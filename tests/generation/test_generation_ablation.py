@@ -1,0 +1,76 @@
+"""benchmarks/generation_ablation.py: every run of the three tables trains, at the stated budget, and resumes."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import sys
+from pathlib import Path
+
+import pytest
+
+from generation.data.dataset import BuildConfig, build
+from generation.data.reader import read_split
+from generation.vlm.loading import load_generator
+from generation.vlm.text_gpt import TextMotionGPT
+
+BENCH = Path(__file__).resolve().parents[2] / "benchmarks"
+
+
+def load():
+    spec = importlib.util.spec_from_file_location("generation_ablation", BENCH / "generation_ablation.py")
+    module = importlib.util.module_from_spec(spec)
+    sys.modules["generation_ablation"] = module  # dataclasses look their module up there
+    spec.loader.exec_module(module)
+    return module
+
+
+@pytest.fixture(scope="module")
+def dataset(tmp_path_factory):
+    # Enough training rows per source for a few steps of the presets' batch of 8.
+    out = tmp_path_factory.mktemp("ablation") / "ds"
+    build(out, BuildConfig(seed=3, ego_interaction=20, ego_general=20, text_only=10, zero_shot=0, image_size=(56, 72),
+                           shard_size=16), workers=1)
+    return out
+
+
+def test_every_run_trains_at_its_budget_and_a_second_call_starts_nothing(dataset, tmp_path, capsys):
+    ablation = load()
+    runs_dir = tmp_path / "runs"
+    runs = ablation.plan(str(dataset), runs_dir, stage1_steps=2, stage2_epochs=1, ground_epochs=1)
+    assert [r.name for r in runs][0] == ablation.GROUND and len({r.name for r in runs}) == len(runs) == 9
+    ablation.train_all(runs, runs_dir, str(dataset), jobs=2)
+
+    def steps(name):
+        return len(json.loads((runs_dir / name / "history.json").read_text())["train"])
+
+    rows = {s: len(read_split(dataset, "train", columns=["id"], sources=[s])) for s in
+            ("ego_general", "text_only", "ego_interaction")}
+    general = rows["ego_general"] // ablation.BATCH
+    both = (rows["ego_general"] + rows["text_only"]) // ablation.BATCH
+    assert steps("general") == steps("gpt_general") == general * max(1, round(2 * ablation.BATCH /
+                                                                               rows["ego_general"]))
+    assert steps("general_text") == steps("text_s1") == steps("image_s1")
+    assert steps("general_text") % both == 0
+    assert steps("all") == steps("text_all") == steps("image_all") == rows["ego_interaction"] // ablation.BATCH
+    modality = {name: load_generator(runs_dir / name / "final").settings.modality
+                for name in ("general", "all", "text_all", "image_all", "gpt_general")}
+    assert modality == {"general": "image_text", "all": "image_text", "text_all": "text", "image_all": "image",
+                        "gpt_general": "text"}
+    assert isinstance(load_generator(runs_dir / "gpt_general" / "final"), TextMotionGPT)
+    # The budget column is read from the histories.
+    assert ablation.budget(runs_dir, ("general_text", "all")).startswith(f"{steps('general_text'):,} + ")
+
+    capsys.readouterr()
+    ablation.train_all(runs, runs_dir, str(dataset), jobs=2)
+    assert "start" not in capsys.readouterr().out
+
+
+def test_bad_arguments_are_one_line_and_status_2(tmp_path, capsys):
+    ablation = load()
+    with pytest.raises(SystemExit) as exc:
+        ablation.main(["--dataset", str(tmp_path / "nothing")])
+    assert exc.value.code == 2 and "not a built dataset" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as exc:
+        ablation.main(["--dataset", str(tmp_path), "--jobs", "0"])
+    assert exc.value.code == 2

@@ -1,0 +1,113 @@
+"""The text-only MotionGPT-style baseline: same vocabulary and decoding, no image, trained by the same trainer."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from generation.vlm.loading import load_generator
+from generation.vlm.model import MotionGenerator
+from generation.vlm.text_gpt import TextMotionGPT
+from generation.vlm.training import FINAL_DIR, VLMTrainConfig, VLMTrainer
+
+
+@pytest.fixture
+def gpt(new_text_tokenizer, new_motion_tokenizer) -> TextMotionGPT:
+    motion_tokenizer = new_motion_tokenizer(0)
+    torch.manual_seed(0)
+    return TextMotionGPT.from_config(new_text_tokenizer(), motion_tokenizer)
+
+
+def test_labels_cover_only_the_answer_and_an_image_is_refused(gpt):
+    sample = gpt.sample("kick the ball", codes=[3, 1, 4])
+    prompt = gpt.tokenizer("kick the ball", add_special_tokens=False)["input_ids"]
+    assert sample.input_ids.tolist() == prompt + [gpt.vocab.start_id, *gpt.vocab.codes_to_ids([3, 1, 4]),
+                                                  gpt.vocab.end_id]
+    labelled = sample.labels[sample.labels != -100].tolist()
+    assert labelled == [*gpt.vocab.codes_to_ids([3, 1, 4]), gpt.vocab.end_id]
+    with pytest.raises(ValueError, match="takes no image"):
+        gpt.sample("kick the ball", np.zeros((28, 28, 3), np.uint8))
+    with pytest.raises(ValueError, match="special tokens"):
+        gpt.sample("kick <motion_end> the ball")
+
+
+def test_left_padded_batch_decodes_as_each_prompt_alone(gpt):
+    texts = ["kick the ball", "walk to the sofa and sit down", "wave"]
+    together = gpt.generate_tokens_batch([None] * 3, texts, max_tokens=6)
+    alone = [gpt.generate_tokens(None, t, max_tokens=6) for t in texts]
+    for a, b in zip(together, alone):
+        np.testing.assert_array_equal(a.codes, b.codes)
+        assert ((a.codes >= 0) & (a.codes < gpt.vocab.codebook_size)).all() and 1 <= len(a) <= 6
+    # The short-horizon mode continues the prefix with at most `horizon` new codes.
+    more = gpt.generate_tokens(None, texts[0], prefix_codes=alone[0].codes[:2], horizon=3)
+    assert len(more) <= 3
+
+
+def test_save_and_load_round_trip_picks_the_right_class(gpt, tmp_path):
+    gpt.save_pretrained(tmp_path / "gpt")
+    loaded = load_generator(tmp_path / "gpt")
+    assert isinstance(loaded, TextMotionGPT) and loaded.settings.modality == "text"
+    for (n, a), (_, b) in zip(gpt.model.named_parameters(), loaded.model.named_parameters()):
+        assert torch.equal(a, b), n
+    np.testing.assert_array_equal(loaded.generate_tokens(None, "kick the ball", max_tokens=5).codes,
+                                  gpt.generate_tokens(None, "kick the ball", max_tokens=5).codes)
+    with pytest.raises(ValueError, match="not a zerowbc-motion-generator"):
+        MotionGenerator.from_pretrained(tmp_path / "gpt")
+
+
+def tiny(small_dataset, vqvae_dir, out_dir, **changes) -> VLMTrainConfig:
+    return VLMTrainConfig.preset("tiny-test", dataset=str(small_dataset), out_dir=str(out_dir),
+                                 motion_tokenizer=str(vqvae_dir), **changes)
+
+
+def test_the_baseline_trains_and_resumes_through_the_vlm_trainer(small_dataset, vqvae_dir, tmp_path):
+    config = tiny(small_dataset, vqvae_dir, tmp_path / "a", model="tiny-gpt", modality="text", epochs=2)
+    straight = VLMTrainer(config)
+    assert isinstance(straight.generator, TextMotionGPT)
+    assert set(straight.parameters) == {n for n, _ in straight.generator.model.named_parameters()}
+    straight.train(progress=False)
+    half = VLMTrainer(tiny(small_dataset, vqvae_dir, tmp_path / "b", model="tiny-gpt", modality="text", epochs=2))
+    half.train(progress=False, stop_after=2)
+    resumed = VLMTrainer(tiny(small_dataset, vqvae_dir, tmp_path / "b", model="tiny-gpt", modality="text", epochs=2),
+                         resume=True)
+    resumed.train(progress=False)
+    assert [h["loss"] for h in straight.history.train] == [h["loss"] for h in resumed.history.train]
+    final = load_generator(tmp_path / "b" / FINAL_DIR)
+    assert isinstance(final, TextMotionGPT)
+    # The same BPE as the VLM's tiny model would get: the same tokens for the same text.
+    vlm = VLMTrainer(tiny(small_dataset, vqvae_dir, tmp_path / "c", epochs=1))
+    assert final.tokenizer.get_vocab() == vlm.generator.tokenizer.get_vocab()
+
+
+@pytest.mark.parametrize("change, message", [
+    ({"model": "tiny-gpt"}, "tiny-gpt"), ({"model": "tiny-gpt", "modality": "text", "train_mode": "lora"}, "tiny-gpt"),
+    ({"modality": "audio"}, "modality must be one of"),
+])
+def test_bad_baseline_configs_are_refused(change, message):
+    with pytest.raises(ValueError, match=message):
+        VLMTrainConfig(**change)
+
+
+@pytest.mark.parametrize("modality", ["text", "image"])
+def test_a_modality_run_shows_only_its_input_and_records_it(small_dataset, vqvae_dir, tmp_path, modality):
+    trainer = VLMTrainer(tiny(small_dataset, vqvae_dir, tmp_path, modality=modality, epochs=1))
+    pick, texts = trainer.step_rows(0)
+    batch = trainer._micro_batches(pick, texts)[0]
+    tokenizer = trainer.generator.tokenizer
+    images_in_data = sum(trainer.rows.table[int(i)]["image"] is not None for i in pick)
+    assert images_in_data > 0  # the rows have images: withholding them is the run's doing
+    if modality == "text":
+        assert "pixel_values" not in batch and not batch["mm_token_type_ids"].any()
+    else:
+        assert batch["pixel_values"].shape[0] > 0
+        words = [tokenizer.decode(row) for row in batch["input_ids"]]
+        assert all("do what the scene in front of you calls for" in w for w in words)
+    trainer.train(progress=False)
+    final = load_generator(tmp_path / FINAL_DIR)
+    assert final.settings.modality == modality
+    # Stage 2 of a modality run keeps its modality: another one is refused.
+    other = "image_text"
+    with pytest.raises(ValueError, match="trained on modality"):
+        VLMTrainer(VLMTrainConfig.preset("tiny-test", stage="stage2", model=str(tmp_path / FINAL_DIR),
+                                         dataset=str(small_dataset), out_dir=str(tmp_path / "s2"), modality=other))
