@@ -63,6 +63,16 @@ def _train_overrides(args: argparse.Namespace) -> dict:
     overrides = {k: v for k, v in vars(args).items() if k in names and v is not None}
     if "lr_bounds" in overrides:
         overrides["lr_bounds"] = tuple(overrides["lr_bounds"])
+    if getattr(args, "init_std", None) is not None:
+        from agents.torchrl.models import ModelConfig
+
+        if args.resume or getattr(args, "init_from", None):
+            raise env_cli.CLIError("--init-std sets a new policy's exploration std; a resumed or warm-started run "
+                                   "keeps the std it learned")
+        try:
+            overrides["model"] = ModelConfig(init_std=args.init_std)
+        except ValueError as error:
+            raise env_cli.CLIError(str(error)) from error
     return overrides
 
 
@@ -187,6 +197,9 @@ def build_parser() -> argparse.ArgumentParser:
                        help="data-parallel under torchrun, e.g. `torchrun --nproc-per-node 2 -m agents.cli train "
                             "--distributed ...` (gloo on CPU, NCCL with --device cuda); --num-envs is per rank; "
                             "--no-distributed resumes such a run in one process")
+    train.add_argument("--init-std", dest="init_std", type=float,
+                       help="a new policy's initial action std (default 1.0, the field's; the early penalties grow "
+                            "with its square)")
     train.add_argument("--lr-bounds", dest="lr_bounds", type=float, nargs=2, metavar=("LOW", "HIGH"),
                        help="range of the KL-adaptive learning rate")
     train.add_argument("--resume", action="store_true", help="continue the run in --out-dir exactly")

@@ -9,6 +9,7 @@ are saved with the model. Slices come from the environment's ``observation_struc
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import torch
@@ -27,6 +28,12 @@ class ModelConfig:
     use_future_encoder: bool = True  # False: the w/o F.C. ablation drops the long horizon and its encoder
     init_std: float = 1.0
     obs_clip: float = 5.0
+
+    def __post_init__(self) -> None:
+        for name in ("init_std", "obs_clip"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value) or value <= 0:
+                raise ValueError(f"{name} must be a finite number > 0, got {value!r}")
 
 
 # Floor of the normalizer's standard deviation. Inputs that never varied in training (48 of the

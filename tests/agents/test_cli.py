@@ -51,3 +51,25 @@ def test_train_overrides_reach_the_config():
     config = TrainConfig(**_train_overrides(args))
     assert config.lr_bounds == (1e-6, 1e-2) and config.kl_target == 0.005
     assert config.env_config().reset_noise.scale == 0.3 and config.init_from == "run/checkpoint.pt"
+
+
+def test_init_std_sets_a_new_policy_and_is_refused_on_resume(tmp_path):
+    import dataclasses
+
+    import pytest
+    import torch
+
+    from agents.cli import _train_overrides, build_parser
+    from agents.torchrl.train import TrainConfig, Trainer
+    from zerowbc_envs.cli import CLIError
+
+    config = TrainConfig(**_train_overrides(build_parser().parse_args(["train", "--init-std", "0.3",
+                                                                       "--variant", "wo_fc"])))
+    assert config.model.init_std == 0.3 and not config.model_config().use_future_encoder
+    trainer = Trainer(dataclasses.replace(config, num_envs=2, tensorboard=False, out_dir=str(tmp_path)))
+    assert torch.allclose(trainer.actor_net.log_std.exp(), torch.full((29,), 0.3))
+    trainer.close()
+    for argv in (["train", "--init-std", "0.3", "--resume"], ["train", "--init-std", "0"],
+                 ["train", "--init-std", "0.3", "--init-from", "x.pt"]):
+        with pytest.raises(CLIError):
+            _train_overrides(build_parser().parse_args(argv))
