@@ -20,7 +20,8 @@ on another dataset the nearest whole number of epochs, with a warning), stage 2 
 epochs of the 1,600 ego-interaction rows (6,000 steps). Every image model
 starts from one shared stage-0 grounding run (the tiny tower's stand-in for the 3B model's pretraining,
 generation.vlm.grounding); its 30 epochs are stated once, not per row. The budget column gives each
-row's optimizer steps and measured CPU minutes (one thread each) from the runs' histories.
+row's optimizer steps and the minutes they took (the summed wall time of its steps, one thread each;
+runs that share cores take longer) from the runs' histories.
 
 Scores as benchmarks/generation_table.py: greedy motions from each test row's first image and
 instruction, FID / R@3 / MM-Dist / diversity by the shipped evaluator, mean ± 95 % interval over
@@ -133,13 +134,13 @@ def train_all(runs: list[Run], runs_dir: Path, dataset: str, jobs: int) -> None:
 
 
 def budget(runs_dir: Path, names: tuple[str, ...]) -> str:
-    """Optimizer steps per stage and the CPU minutes they took (the runs' histories)."""
+    """Optimizer steps per stage and the minutes they took (summed step wall time, the runs' histories)."""
     parts, seconds = [], 0.0
     for name in names:
         history = json.loads((runs_dir / name / "history.json").read_text())["train"]
         parts.append(f"{len(history):,}")
         seconds += sum(h["seconds"] for h in history)
-    return f"{' + '.join(parts)} steps, {seconds / 60:.1f} CPU-min"
+    return f"{' + '.join(parts)} steps, {seconds / 60:.1f} min"
 
 
 TABLES = {
@@ -200,7 +201,7 @@ def main(argv: list[str] | None = None) -> int:
     rows_of = {s: test_rows(args.dataset, s, args.per_set) for s in ("ego_general", "ego_interaction")}
     scored: dict[tuple[str, str], dict] = {}
     text = [f"Generation ablations on {args.dataset} (test splits, greedy), scored by {args.evaluator}; mean ± 95 % "
-            f"interval over {args.repetitions} repetitions. CPU budget (one thread per run): stage 1 "
+            f"interval over {args.repetitions} repetitions. Budget (one thread per run): stage 1 "
             f"{args.stage1_steps:,} steps, stage 2 {args.stage2_epochs} epochs of ego-interaction, batch {BATCH}; the image "
             f"models share one stage-0 grounding run ({budget(runs_dir, (GROUND,))}).\n"]
     for table, (entries, test_sets) in TABLES.items():
