@@ -84,6 +84,7 @@ STEPS: tuple[Step, ...] = (
          ("--steps", "200", "--vector-steps", "10", "--batch-sizes", "8", "--scene-batch", "8",
           "--csv", "{out}/throughput.csv")),
     Step("training_throughput", "training_throughput.py", (), ("--iterations", "2", "--num-envs", "8")),
+    Step("kl_sensitivity", "kl_sensitivity.py", (), ("--num-envs", "4")),
     Step("curriculum_sampling", "curriculum_sampling.py", (), ("--clips", "1000", "--batch", "256")),
     Step("retarget_speed", "retarget_speed.py", ("--json", "{out}/retarget_speed.json"),
          ("--motions", "1", "--json", "{out}/retarget_speed.json")),
