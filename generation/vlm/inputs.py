@@ -158,16 +158,24 @@ class PromptBuilder:
         if image is not None:
             pixel_values, grid = encode_image(self.processor, image)
             image_tokens = num_image_tokens(grid, self.merge_size)
-        prompt = self.prompt_ids(instruction, image_tokens)
-        if codes is None:
-            ids = prompt + self.vocab.codes_to_ids(prefix_codes if prefix_codes is not None else [])
-            return PromptSample(torch.tensor(ids, dtype=torch.long), None, pixel_values, grid)
-        answer = self.vocab.codes_to_ids(codes)
-        if not answer:
-            raise ValueError("a training sample needs at least one motion code")
-        answer.append(self.vocab.end_id)
-        ids = torch.tensor(prompt + answer, dtype=torch.long)
-        return PromptSample(ids, label_motion_span(ids, len(prompt)), pixel_values, grid)
+        return answer_sample(self.prompt_ids(instruction, image_tokens), self.vocab, codes, prefix_codes,
+                             pixel_values, grid)
+
+
+def answer_sample(prompt: list[int], vocab: MotionVocab, codes=None, prefix_codes=None, pixel_values=None,
+                  image_grid_thw=None) -> PromptSample:
+    """The sample of a tokenized prompt (ending with ``<motion_start>``): with ``codes`` a training sample
+    (codes + ``<motion_end>``, labelled), else a generation prompt continuing after ``prefix_codes``."""
+    if codes is not None and prefix_codes is not None:
+        raise ValueError("give codes (a training sample) or prefix_codes (a prompt), not both")
+    if codes is None:
+        ids = prompt + vocab.codes_to_ids(prefix_codes if prefix_codes is not None else [])
+        return PromptSample(torch.tensor(ids, dtype=torch.long), None, pixel_values, image_grid_thw)
+    answer = vocab.codes_to_ids(codes)
+    if not answer:
+        raise ValueError("a training sample needs at least one motion code")
+    ids = torch.tensor(prompt + answer + [vocab.end_id], dtype=torch.long)
+    return PromptSample(ids, label_motion_span(ids, len(prompt)), pixel_values, image_grid_thw)
 
 
 def label_motion_span(input_ids: torch.Tensor, prompt_length: int) -> torch.Tensor:

@@ -24,7 +24,7 @@ import torch
 from transformers import GenerationConfig, GPT2Config, GPT2LMHeadModel
 
 from generation.tokenizer.model import MotionVQVAE
-from generation.vlm.inputs import PromptSample, check_instruction, collate, label_motion_span, special_ids
+from generation.vlm.inputs import PromptSample, answer_sample, check_instruction, collate, special_ids
 from generation.vlm.model import (
     MOTION_TOKENIZER_DIR,
     SETTINGS_NAME,
@@ -117,18 +117,9 @@ class TextMotionGPT(MotionTokenLM):
         """A training sample (with ``codes``) or a generation prompt; an image is refused."""
         if image is not None:
             raise ValueError("the text-only baseline takes no image (train and run it with modality 'text')")
-        if codes is not None and prefix_codes is not None:
-            raise ValueError("give codes (a training sample) or prefix_codes (a prompt), not both")
         check_instruction(self.tokenizer, instruction, self._special)
         prompt = self.tokenizer(instruction, add_special_tokens=False)["input_ids"] + [self.vocab.start_id]
-        if codes is None:
-            ids = prompt + self.vocab.codes_to_ids(prefix_codes if prefix_codes is not None else [])
-            return PromptSample(torch.tensor(ids, dtype=torch.long), None, None, None)
-        answer = self.vocab.codes_to_ids(codes)
-        if not answer:
-            raise ValueError("a training sample needs at least one motion code")
-        ids = torch.tensor(prompt + answer + [self.vocab.end_id], dtype=torch.long)
-        return PromptSample(ids, label_motion_span(ids, len(prompt)), None, None)
+        return answer_sample(prompt, self.vocab, codes, prefix_codes)
 
     def collate(self, samples: Sequence[PromptSample], padding_side: str = "right") -> dict[str, torch.Tensor]:
         """The padded batch (input_ids, attention_mask, labels) on the model's device."""
