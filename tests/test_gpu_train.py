@@ -2,24 +2,13 @@
 
 from __future__ import annotations
 
-import importlib.util
 import json
-from pathlib import Path
 
 import pytest
 
-ROOT = Path(__file__).resolve().parents[1]
 
-
-def load_script():
-    spec = importlib.util.spec_from_file_location("gpu_train", ROOT / "benchmarks" / "gpu_train.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
-def test_the_whole_lease_runs_on_the_cpu(tmp_path):
-    script = load_script()
+def test_the_whole_lease_runs_on_the_cpu(tmp_path, load_benchmark):
+    script = load_benchmark("gpu_train")
     assert script.main(["--device", "cpu", "--out", str(tmp_path), "--worlds", "4", "8", "--budget-s", "2",
                         "--torch-threads", "1"]) == 0
     report = json.loads((tmp_path / "report.json").read_text())
@@ -34,10 +23,10 @@ def test_the_whole_lease_runs_on_the_cpu(tmp_path):
     assert len(files) <= 7 and all(p.stat().st_size < 16 * 2**20 for p in files)
 
 
-def test_a_missing_gpu_is_one_line_and_status_2(tmp_path, capsys):
+def test_a_missing_gpu_is_one_line_and_status_2(tmp_path, capsys, load_benchmark):
     import torch
 
     if torch.cuda.is_available():
         pytest.skip("this machine has a GPU")
-    assert load_script().main(["--device", "cuda", "--out", str(tmp_path)]) == 2
+    assert load_benchmark("gpu_train").main(["--device", "cuda", "--out", str(tmp_path)]) == 2
     assert "no GPU" in capsys.readouterr().err

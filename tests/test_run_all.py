@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import importlib.util
-import sys
 from pathlib import Path
 
 import pytest
@@ -11,24 +9,18 @@ import pytest
 BENCH = Path(__file__).resolve().parents[1] / "benchmarks"
 
 
-def load():
-    spec = importlib.util.spec_from_file_location("run_all", BENCH / "run_all.py")
-    module = importlib.util.module_from_spec(spec)
-    sys.modules["run_all"] = module  # dataclasses look their module up there
-    spec.loader.exec_module(module)
-    return module
 
 
-def test_every_benchmark_script_is_run():
-    run_all = load()
+def test_every_benchmark_script_is_run(load_benchmark):
+    run_all = load_benchmark("run_all")
     scripts = {p.name for p in BENCH.glob("*.py")} - {"run_all.py"} - run_all.DEVICE_ONLY
     assert {s.script for s in run_all.STEPS} == scripts
     assert run_all.DEVICE_ONLY <= {p.name for p in BENCH.glob("*.py")}  # no stale exemption
     assert len({s.name for s in run_all.STEPS}) == len(run_all.STEPS)
 
 
-def test_a_quick_run_reports_the_output_and_the_failures(tmp_path, monkeypatch):
-    run_all = load()
+def test_a_quick_run_reports_the_output_and_the_failures(tmp_path, monkeypatch, load_benchmark):
+    run_all = load_benchmark("run_all")
     assert run_all.main(["--quick", "--only", "curriculum_sampling", "--out", str(tmp_path)]) == 0
     text = (tmp_path / "report.md").read_text()
     assert "## curriculum_sampling" in text and "exit status 0" in text and "machine:" in text
@@ -40,5 +32,5 @@ def test_a_quick_run_reports_the_output_and_the_failures(tmp_path, monkeypatch):
 
 
 @pytest.mark.slow
-def test_the_quick_mode_runs_every_benchmark(tmp_path):
-    assert load().main(["--quick", "--out", str(tmp_path)]) == 0
+def test_the_quick_mode_runs_every_benchmark(tmp_path, load_benchmark):
+    assert load_benchmark("run_all").main(["--quick", "--out", str(tmp_path)]) == 0

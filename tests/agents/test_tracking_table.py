@@ -2,9 +2,7 @@
 
 from __future__ import annotations
 
-import importlib.util
 import json
-from pathlib import Path
 
 import pytest
 
@@ -12,18 +10,9 @@ from agents.torchrl.models import ModelConfig
 from agents.torchrl.train import POLICY_NAME, TrainConfig, Trainer
 from zerowbc_envs.motion.builtin import builtin_clips
 
-SCRIPT = Path(__file__).resolve().parents[2] / "benchmarks" / "tracking_table.py"
 
-
-def load_script():
-    spec = importlib.util.spec_from_file_location("tracking_table", SCRIPT)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
-def test_table_rows_for_baseline_and_policy(tmp_path, capsys):
-    script = load_script()
+def test_table_rows_for_baseline_and_policy(tmp_path, capsys, load_benchmark):
+    script = load_benchmark("tracking_table")
     motions = tmp_path / "motions"
     stand = next(c for c in builtin_clips() if c.name == "stand")
     stand.save(motions / "stand.npz")
@@ -53,8 +42,8 @@ def test_table_rows_for_baseline_and_policy(tmp_path, capsys):
         script.main(["--policy", "no-equals-sign"])
 
 
-def test_by_family_splits_a_set_into_its_task_families():
-    tt = load_script()
+def test_by_family_splits_a_set_into_its_task_families(load_benchmark):
+    tt = load_benchmark("tracking_table")
 
     def clip(mpjpe, success, episodes=2):
         return {**{m: mpjpe for m in tt.METRIC_NAMES}, "completed": 1.0 if success == 1 else 0.5,

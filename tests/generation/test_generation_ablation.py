@@ -2,10 +2,7 @@
 
 from __future__ import annotations
 
-import importlib.util
 import json
-import sys
-from pathlib import Path
 
 import pytest
 
@@ -13,16 +10,6 @@ from generation.data.dataset import BuildConfig, build
 from generation.data.reader import read_split
 from generation.vlm.loading import load_generator
 from generation.vlm.text_gpt import TextMotionGPT
-
-BENCH = Path(__file__).resolve().parents[2] / "benchmarks"
-
-
-def load():
-    spec = importlib.util.spec_from_file_location("generation_ablation", BENCH / "generation_ablation.py")
-    module = importlib.util.module_from_spec(spec)
-    sys.modules["generation_ablation"] = module  # dataclasses look their module up there
-    spec.loader.exec_module(module)
-    return module
 
 
 @pytest.fixture(scope="module")
@@ -34,8 +21,8 @@ def dataset(tmp_path_factory):
     return out
 
 
-def test_every_run_trains_at_its_budget_and_a_second_call_starts_nothing(dataset, tmp_path, capsys):
-    ablation = load()
+def test_every_run_trains_at_its_budget_and_a_second_call_starts_nothing(dataset, tmp_path, capsys, load_benchmark):
+    ablation = load_benchmark("generation_ablation")
     runs_dir = tmp_path / "runs"
     runs = ablation.plan(str(dataset), runs_dir, stage1_steps=2, stage2_epochs=1, ground_epochs=1)
     assert [r.name for r in runs][0] == ablation.GROUND and len({r.name for r in runs}) == len(runs) == 9
@@ -66,8 +53,8 @@ def test_every_run_trains_at_its_budget_and_a_second_call_starts_nothing(dataset
     assert "start" not in capsys.readouterr().out
 
 
-def test_bad_arguments_are_one_line_and_status_2(tmp_path, capsys):
-    ablation = load()
+def test_bad_arguments_are_one_line_and_status_2(tmp_path, capsys, load_benchmark):
+    ablation = load_benchmark("generation_ablation")
     with pytest.raises(SystemExit) as exc:
         ablation.main(["--dataset", str(tmp_path / "nothing")])
     assert exc.value.code == 2 and "not a built dataset" in capsys.readouterr().err

@@ -2,24 +2,13 @@
 
 from __future__ import annotations
 
-import importlib.util
 import json
-from pathlib import Path
 
 import pytest
 
-SCRIPT = Path(__file__).resolve().parents[3] / "benchmarks" / "tasks.py"
 
-
-def load_script():
-    spec = importlib.util.spec_from_file_location("tasks_benchmark", SCRIPT)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
-def test_wilson_interval_by_hand():
-    script = load_script()
+def test_wilson_interval_by_hand(load_benchmark):
+    script = load_benchmark("tasks")
     # p = 0.8, n = 10: centre (0.8 + 1.96^2/20) / (1 + 1.96^2/10) = 0.7167,
     # half 1.96 sqrt(0.016 + 1.96^2/400) / 1.3842 = 0.2266.
     low, high = script.wilson(8, 10)
@@ -27,8 +16,8 @@ def test_wilson_interval_by_hand():
     assert script.wilson(0, 5)[0] == 0.0 and script.wilson(5, 5)[1] == 1.0
 
 
-def test_failure_reasons_group_alike_reasons_and_show_their_medians():
-    script = load_script()
+def test_failure_reasons_group_alike_reasons_and_show_their_medians(load_benchmark):
+    script = load_benchmark("tasks")
     records = [{"task": "sofa_sitting", "condition": "interactive", "success": False,
                 "reason": f"fell at {t} s (pelvis {p} m, torso tilt {a} deg)"} for t, p, a in
                ((1.2, 0.40, 60), (1.8, 0.30, 80), (2.0, 0.35, 70))]
@@ -41,8 +30,8 @@ def test_failure_reasons_group_alike_reasons_and_show_their_medians():
                        "1x the pelvis never comes over the seat"]
 
 
-def test_quick_run_fills_every_condition_and_resumes(tmp_path, capsys):
-    script = load_script()
+def test_quick_run_fills_every_condition_and_resumes(tmp_path, capsys, load_benchmark):
+    script = load_benchmark("tasks")
     argv = ["--quick", "--tasks", "chair_navigation", "--trials", "1", "--out", str(tmp_path)]
     assert script.main(argv) == 0
     records = [json.loads(line) for line in (tmp_path / "trials.jsonl").read_text().splitlines()]
@@ -64,8 +53,8 @@ def test_quick_run_fills_every_condition_and_resumes(tmp_path, capsys):
         script.main([*argv, "--hold-s", "1.0"])
 
 
-def test_closed_loop_columns_are_added_behind_a_flag_and_resume(tmp_path, capsys):
-    script = load_script()
+def test_closed_loop_columns_are_added_behind_a_flag_and_resume(tmp_path, capsys, load_benchmark):
+    script = load_benchmark("tasks")
     argv = ["--quick", "--tasks", "ball_kicking", "--trials", "1", "--out", str(tmp_path)]
     assert script.main([*argv, "--closed-loop", "--closed-duration-s", "1.5"]) == 0
     records = [json.loads(line) for line in (tmp_path / "trials.jsonl").read_text().splitlines()]
