@@ -394,7 +394,9 @@ class VLMTrainer:
 
     def _micro_batches(self, pick: np.ndarray, texts: list[str]) -> list[dict[str, torch.Tensor]]:
         """The step's inputs, built now: images decoded and resized, prompts tokenized, codes from the cache."""
-        images = self.rows.table[[int(i) for i in pick]]["image"]
+        # A text-only run never shows an image: do not decode them.
+        images = [None] * len(pick) if self.config.modality == "text" else \
+            self.rows.table[[int(i) for i in pick]]["image"]
         samples = []
         for i, text, image in zip(pick, texts, images):
             seen_image, seen_text = ablate(image, text, self.config.modality)
