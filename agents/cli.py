@@ -63,14 +63,16 @@ def _train_overrides(args: argparse.Namespace) -> dict:
     overrides = {k: v for k, v in vars(args).items() if k in names and v is not None}
     if "lr_bounds" in overrides:
         overrides["lr_bounds"] = tuple(overrides["lr_bounds"])
-    if getattr(args, "init_std", None) is not None:
+    model = {name: getattr(args, name) for name in ("init_std", "long_horizon") if getattr(args, name, None) is not None}
+    if model:
         from agents.torchrl.models import ModelConfig
 
         if args.resume or getattr(args, "init_from", None):
-            raise env_cli.CLIError("--init-std sets a new policy's exploration std; a resumed or warm-started run "
-                                   "keeps the std it learned")
+            flags = " and ".join(f"--{name.replace('_', '-')}" for name in model)
+            raise env_cli.CLIError(f"{flags} shape a new policy; a resumed or warm-started run keeps the "
+                                   "policy it has")
         try:
-            overrides["model"] = ModelConfig(init_std=args.init_std)
+            overrides["model"] = ModelConfig(**model)
         except ValueError as error:
             raise env_cli.CLIError(str(error)) from error
     return overrides
@@ -200,6 +202,9 @@ def build_parser() -> argparse.ArgumentParser:
     train.add_argument("--init-std", dest="init_std", type=float,
                        help="a new policy's initial action std (default 1.0, the field's; the early penalties grow "
                             "with its square)")
+    train.add_argument("--long-horizon", dest="long_horizon", metavar="{encoder,flat}",
+                       help="how the actor reads the long-horizon targets: through the future-motion encoder "
+                            "(default, the paper's) or flat into its MLP (the plain MLP actor)")
     train.add_argument("--lr-bounds", dest="lr_bounds", type=float, nargs=2, metavar=("LOW", "HIGH"),
                        help="range of the KL-adaptive learning rate")
     train.add_argument("--resume", action="store_true", help="continue the run in --out-dir exactly")

@@ -6,8 +6,10 @@ Run: ``python benchmarks/training_throughput.py [--num-envs 64] [--iterations 6]
 Every trainer runs in this process on the native vector env with the training preset
 (``TrackingEnvConfig.for_training()``, what the project trains on), with the same batch
 (``--num-envs`` x ``--steps-per-env`` per iteration), the same PPO update (``--epochs`` x
-``--minibatches``) and actor and critic MLPs [512, 256, 128] (ours adds its future-motion encoder;
-ours and rsl_rl normalize inputs, SB3 does not). The trainers take turns, one iteration each per
+``--minibatches``) and actor and critic MLPs [512, 256, 128]. Ours runs twice: with the paper's
+actor, whose future-motion encoder reads the long-horizon targets, and with the plain MLP actor over
+the whole policy observation (``ModelConfig(long_horizon="flat")``), the peers' network, which is the
+same work as theirs. Ours and rsl_rl normalize inputs, SB3 does not. The trainers take turns, one iteration each per
 round, so that a load that drifts on a shared machine weighs on all of them alike; the first round
 is a warm-up and not counted. Prints the collection, update and total time per iteration, the env
 steps per second of each and how many times faster ours is, the ratio of our training to
@@ -30,6 +32,7 @@ import numpy as np
 import torch
 from torchrl.collectors import Collector
 
+from agents.torchrl.models import ModelConfig
 from agents.torchrl.train import TrainConfig, Trainer
 from zerowbc_envs.tasks.tracking.config import TrackingEnvConfig
 
@@ -47,19 +50,25 @@ def _timed(record: list[float], function: Callable) -> Callable:
 
 
 class Ours:
-    """agents.torchrl.train's Trainer: TorchRL's collector, then the trainer's own update."""
+    """agents.torchrl.train's Trainer: TorchRL's collector, then the trainer's own update.
 
-    def __init__(self, args: argparse.Namespace) -> None:
+    ``long_horizon="encoder"`` is the paper's actor (the future-motion encoder); ``"flat"`` is the plain
+    MLP actor over the whole policy observation, the peers' network: the same work as theirs.
+    """
+
+    def __init__(self, args: argparse.Namespace, long_horizon: str = "encoder") -> None:
         self._dir = tempfile.TemporaryDirectory()
         config = TrainConfig(num_envs=args.num_envs, steps_per_env=args.steps_per_env, epochs=args.epochs,
-                             minibatches=args.minibatches, out_dir=self._dir.name, tensorboard=False)
+                             minibatches=args.minibatches, out_dir=self._dir.name, tensorboard=False,
+                             model=ModelConfig(actor_hidden=HIDDEN, critic_hidden=HIDDEN, long_horizon=long_horizon))
         self.trainer = Trainer(config)
         frames = args.num_envs * args.steps_per_env
         self.collector = Collector(self.trainer.env, self.trainer.actor, frames_per_batch=frames,
                                    total_frames=frames * (args.iterations + 1), auto_register_policy_transforms=False,
                                    use_buffers=True)
         self.batches = iter(self.collector)
-        self.name = "ours (TorchRL PPO)"
+        self.name = ("ours (TorchRL PPO), the paper's actor" if long_horizon == "encoder"
+                     else "ours (TorchRL PPO), plain MLP actor")
 
     def iteration(self) -> tuple[float, float]:
         start = time.perf_counter()
@@ -222,7 +231,7 @@ def main() -> None:
                         help="other trainers to measure beside ours (default: rsl_rl sb3)")
     args = parser.parse_args()
     frames = args.num_envs * args.steps_per_env
-    runs, notes = [Ours(args)], []
+    runs, notes = [Ours(args), Ours(args, long_horizon="flat")], []
     for peer in args.peers:
         cls, module, extra = PEERS[peer]
         try:
@@ -252,13 +261,15 @@ def main() -> None:
     print(f"{args.num_envs} envs x {args.steps_per_env} steps per iteration, {args.epochs} epochs x "
           f"{args.minibatches} minibatches, MLPs {list(HIDDEN)}, {args.iterations} counted iterations each, "
           "trainers taking turns")
-    print("\n| trainer | collection s/it | update s/it | total s/it | env steps/s | ours faster by |")
-    print("|---|---:|---:|---:|---:|---:|")
-    base = frames / sum(mean(runs[0].name))
+    print("\n| trainer | collection s/it | update s/it | total s/it | env steps/s | ours (paper's actor) "
+          "faster by | ours (plain MLP) faster by |")
+    print("|---|---:|---:|---:|---:|---:|---:|")
+    base, plain = (frames / sum(mean(run.name)) for run in runs[:2])
     for run in runs:
         collect, update = mean(run.name)
         rate = frames / (collect + update)
-        print(f"| {run.name} | {collect:.3f} | {update:.3f} | {collect + update:.3f} | {rate:.0f} | {base / rate:.2f}x |")
+        print(f"| {run.name} | {collect:.3f} | {update:.3f} | {collect + update:.3f} | {rate:.0f} | "
+              f"{base / rate:.2f}x | {plain / rate:.2f}x |")
     for note in notes:
         print(f"\n{note}")
     step_rate = frames / mean(stepping.name)[0]

@@ -20,6 +20,8 @@ import numpy as np
 import torch
 import torch.distributed as dist
 
+from agents.torchrl.models import row_moments
+
 TORCHRUN_VARIABLES = ("RANK", "WORLD_SIZE", "LOCAL_RANK", "MASTER_ADDR", "MASTER_PORT")
 
 
@@ -83,8 +85,8 @@ class Group:
         Each rank's (count, mean, variance) is gathered and merged exactly (Chan et al.'s pairwise rule),
         which keeps the precision of the two-pass moments of one process.
         """
-        x = x.reshape(-1, x.shape[-1]).to(torch.float64)
-        mean, var, n = x.mean(0), x.var(0, unbiased=False), x.shape[0]
+        mean, var = row_moments(x)
+        n = x.reshape(-1, x.shape[-1]).shape[0]
         if not self.active:
             return mean, var, n
         packed = torch.cat([torch.tensor([float(n)], dtype=torch.float64, device=x.device), mean, var])

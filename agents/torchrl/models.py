@@ -16,6 +16,10 @@ import torch
 from torch import nn
 
 TARGET_DIM = 98
+# How the actor reads the long-horizon targets: through the future-motion encoder (the paper's), or
+# flat into its MLP (a plain MLP actor, the network rsl_rl and SB3 train: the benchmarks' same-work row
+# and the encoder's own ablation).
+LONG_HORIZON_INPUTS = ("encoder", "flat")
 
 
 @dataclass(frozen=True)
@@ -26,10 +30,13 @@ class ModelConfig:
     encoder_kernel: int = 3
     encoder_out: int = 128
     use_future_encoder: bool = True  # False: the w/o F.C. ablation drops the long horizon and its encoder
+    long_horizon: str = "encoder"  # one of LONG_HORIZON_INPUTS; ignored without the long horizon
     init_std: float = 1.0
     obs_clip: float = 5.0
 
     def __post_init__(self) -> None:
+        if self.long_horizon not in LONG_HORIZON_INPUTS:
+            raise ValueError(f"long_horizon must be one of {', '.join(LONG_HORIZON_INPUTS)}, got {self.long_horizon!r}")
         for name in ("init_std", "obs_clip"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value) or value <= 0:
@@ -42,6 +49,17 @@ class ModelConfig:
 STD_FLOOR = 1e-2
 # What checkpoints without ``std_floor`` were trained with: sqrt(var + 1e-8).
 LEGACY_STD_FLOOR = 1e-4
+
+
+def row_moments(x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Mean and population variance of the rows of ``x`` (..., D), in float64, in two passes.
+
+    Column-wise ``torch.var`` strides across rows: 8 ms for 1536 x 1149 on this project's CPU,
+    against 3 ms for the mean and the mean of squared deviations.
+    """
+    x = x.reshape(-1, x.shape[-1]).to(torch.float64)
+    mean = x.mean(0)
+    return mean, (x - mean).square_().mean(0)
 
 
 class RunningNorm(nn.Module):
@@ -68,8 +86,7 @@ class RunningNorm(nn.Module):
 
     @torch.no_grad()
     def update(self, x: torch.Tensor) -> None:
-        x = x.reshape(-1, x.shape[-1]).to(torch.float64)
-        self.update_moments(x.mean(0), x.var(0, unbiased=False), x.shape[0])
+        self.update_moments(*row_moments(x), x.reshape(-1, x.shape[-1]).shape[0])
 
     @torch.no_grad()
     def update_moments(self, batch_mean: torch.Tensor, batch_var: torch.Tensor, n: int) -> None:
@@ -155,7 +172,10 @@ class ActorLayout:
     def from_structure(cls, policy: dict[str, slice]) -> ActorLayout:
         near = slice(policy["current_target"].start, policy["short_future_targets"].stop)
         proprio = slice(policy["motion_anchor_ori_b"].start, policy["prev_actions"].stop)
-        return cls(near=near, long=policy["long_future_targets"], proprio=proprio, dim=proprio.stop)
+        long = policy["long_future_targets"]
+        if not (near.start == 0 and near.stop == long.start and long.stop == proprio.start):
+            raise ValueError("the policy observation must be near targets, long targets, proprioception, in order")
+        return cls(near=near, long=long, proprio=proprio, dim=proprio.stop)
 
 
 class Actor(nn.Module):
@@ -168,24 +188,35 @@ class Actor(nn.Module):
         near = layout.near.stop - layout.near.start
         proprio = layout.proprio.stop - layout.proprio.start
         width = near + proprio
-        if config.use_future_encoder:
+        self.flat = config.use_future_encoder and config.long_horizon == "flat"
+        if self.flat:
+            width = layout.dim  # near, long and proprio are the whole vector, in that order
+        elif config.use_future_encoder:
             self.encoder = FutureMotionEncoder(layout.long_frames, config.encoder_channels, config.encoder_kernel,
                                                config.encoder_out)
             width += config.encoder_out
         self.body = mlp([width, *config.actor_hidden, action_dim])
         self.log_std = nn.Parameter(torch.full((action_dim,), float(torch.log(torch.tensor(config.init_std)))))
 
-    def features(self, policy_obs: torch.Tensor) -> torch.Tensor:
-        x = self.norm(policy_obs)
-        parts = [x[..., self.layout.near], x[..., self.layout.proprio]]
-        if self.config.use_future_encoder:
-            lead = x.shape[:-1]
-            long = x[..., self.layout.long].reshape(-1, self.layout.long_frames, TARGET_DIM)
-            parts.append(self.encoder(long).reshape(*lead, -1))
-        return torch.cat(parts, dim=-1)
-
     def forward(self, policy_obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        loc = self.body(self.features(policy_obs))
+        return self.from_normalized(self.norm(policy_obs))
+
+    def from_normalized(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """(loc, scale) from the normalized policy observation."""
+        if self.flat or not self.config.use_future_encoder:
+            direct = x if self.flat else torch.cat([x[..., self.layout.near], x[..., self.layout.proprio]], dim=-1)
+            loc = self.body(direct)
+        else:
+            # The first layer as two products over its weight's column blocks: the observation needs no
+            # gradient, so backward forms the input gradient for the encoder's 128 columns alone, not
+            # for all 518 (a quarter of that GEMM).
+            direct = torch.cat([x[..., self.layout.near], x[..., self.layout.proprio]], dim=-1)
+            long = x[..., self.layout.long].reshape(-1, self.layout.long_frames, TARGET_DIM)
+            encoded = self.encoder(long).reshape(*x.shape[:-1], -1)
+            first, width = self.body[0], direct.shape[-1]
+            hidden = (nn.functional.linear(direct, first.weight[:, :width], first.bias)
+                      + nn.functional.linear(encoded, first.weight[:, width:]))
+            loc = self.body[1:](hidden)
         return loc, self.log_std.exp().expand_as(loc)
 
 
@@ -198,7 +229,25 @@ class Critic(nn.Module):
         self.body = mlp([critic_dim, *config.critic_hidden, 1])
 
     def forward(self, critic_obs: torch.Tensor) -> torch.Tensor:
-        return self.body(self.norm(critic_obs))
+        return self.from_normalized(self.norm(critic_obs))
+
+    def from_normalized(self, x: torch.Tensor) -> torch.Tensor:
+        return self.body(x)
+
+
+class PreNormalized(nn.Module):
+    """An actor or critic on inputs that its own normalizer has already mapped.
+
+    The PPO update normalizes its batch once, not once per epoch: the statistics change only
+    after the update. ``net`` is the one child, so the parameters come in ``net``'s order.
+    """
+
+    def __init__(self, net: Actor | Critic) -> None:
+        super().__init__()
+        self.net = net
+
+    def forward(self, x: torch.Tensor):
+        return self.net.from_normalized(x)
 
 
 class DeterministicActor(nn.Module):

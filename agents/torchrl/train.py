@@ -11,6 +11,7 @@ and pushed back to the env every iteration; everything is checkpointed atomicall
 from __future__ import annotations
 
 import dataclasses
+import functools
 import json
 import logging
 import math
@@ -29,8 +30,9 @@ from torchrl.objectives import ClipPPOLoss
 from torchrl.objectives.value import GAE
 
 from agents.torchrl import distributed
+from agents.torchrl.allocator import keep_freed_memory
 from agents.torchrl.checkpoint_io import load_checkpoint, save_checkpoint
-from agents.torchrl.models import Actor, ActorLayout, Critic, ModelConfig
+from agents.torchrl.models import Actor, ActorLayout, Critic, ModelConfig, PreNormalized
 from agents.torchrl.tracking_env import TrackingTorchEnv
 from zerowbc_envs.curriculum.sampler import CurriculumConfig, CurriculumSampler
 from zerowbc_envs.tasks.tracking.config import (
@@ -47,6 +49,8 @@ POLICY_NAME = "policy.pt"  # the actor alone (no optimizer, critic or history): 
 POLICY_KEYS = ("format", "iteration", "actor", "config", "structure")
 CHECKPOINT_FORMAT = "zerowbc.tracker"
 HISTORY_NAME = "history.json"
+# What the PPO loss and the KL read of a minibatch.
+LOSS_KEYS = ("policy", "critic", "action", "action_log_prob", "loc", "scale", "advantage", "value_target")
 
 
 class TrainingInterrupted(Exception):
@@ -196,17 +200,18 @@ class TrainConfig:
         return self.model
 
 
+def probabilistic_actor(module: torch.nn.Module) -> ProbabilisticActor:
+    """TorchRL's Gaussian policy over ``module``'s (loc, scale) from the ``policy`` key."""
+    return ProbabilisticActor(TensorDictModule(module, in_keys=["policy"], out_keys=["loc", "scale"]),
+                              in_keys=["loc", "scale"], distribution_class=IndependentNormal, return_log_prob=True)
+
+
 def build_modules(structure: dict, action_dim: int, critic_dim: int, config: ModelConfig,
                   device: torch.device | str = "cpu"):
     """TorchRL actor (Gaussian over actions from ``policy``) and critic (value from ``critic``), on ``device``."""
     actor_net = Actor(ActorLayout.from_structure(structure["policy"]), action_dim, config).to(device)
     critic_net = Critic(critic_dim, config).to(device)
-    actor = ProbabilisticActor(
-        TensorDictModule(actor_net, in_keys=["policy"], out_keys=["loc", "scale"]),
-        in_keys=["loc", "scale"], distribution_class=IndependentNormal, return_log_prob=True,
-    )
-    critic = ValueOperator(critic_net, in_keys=["critic"])
-    return actor, critic, actor_net, critic_net
+    return probabilistic_actor(actor_net), ValueOperator(critic_net, in_keys=["critic"]), actor_net, critic_net
 
 
 # Settings of one sitting that do not change what is trained; a resume may change them silently.
@@ -254,6 +259,7 @@ class Trainer:
     def __init__(self, config: TrainConfig, resume: bool = False) -> None:
         self.config = config
         self.out_dir = Path(config.out_dir)
+        keep_freed_memory()  # process-wide: the update's temporaries reuse pages instead of faulting them in
         if config.torch_threads:
             torch.set_num_threads(config.torch_threads)
         self.device = torch.device(config.device)
@@ -279,9 +285,12 @@ class Trainer:
         critic_dim = self.native.single_observation_space["critic"].shape[0]
         self.actor, self.critic, self.actor_net, self.critic_net = build_modules(
             self.native.observation_structure, action_dim, critic_dim, config.model_config(), self.device)
+        # The loss reads inputs that _update() has normalized once; same parameters, in the same order.
         # Advantages are standardized per minibatch by the trainer, over all ranks (TorchRL's formula).
         # functional=False: the loss calls the modules as they are (no parameter swap per call; same values).
-        self.loss = ClipPPOLoss(self.actor, self.critic, clip_epsilon=config.clip, entropy_coeff=config.entropy,
+        loss_actor = PreNormalized(self.actor_net)
+        loss_critic = ValueOperator(PreNormalized(self.critic_net), in_keys=["critic"])
+        self.loss = ClipPPOLoss(probabilistic_actor(loss_actor), loss_critic, clip_epsilon=config.clip, entropy_coeff=config.entropy,
                                 critic_coeff=config.value_coef, loss_critic_type="l2", normalize_advantage=False,
                                 functional=False)
         # No value network: _values() writes the values GAE reads (one critic pass instead of two).
@@ -289,7 +298,7 @@ class Trainer:
         # Fused: one kernel for all 1.26 M parameters, 2.6 ms a step against 7.4 for the default on this CPU.
         self.optimizer = torch.optim.Adam(self.loss.parameters(), lr=config.learning_rate, fused=True)
         self._actor_outputs: list[tuple[torch.Tensor, torch.Tensor]] = []
-        self.actor_net.register_forward_hook(self._keep_actor_outputs)
+        loss_actor.register_forward_hook(self._keep_actor_outputs)
         self.learning_rate = config.learning_rate
         # How collection picks actions: sampled (training); DETERMINISTIC takes the mean (tests compare runs).
         self.exploration = ExplorationType.RANDOM
@@ -453,8 +462,7 @@ class Trainer:
         return self.history
 
     def _keep_actor_outputs(self, module, inputs, outputs) -> None:
-        if torch.is_grad_enabled():  # the loss's forward, not collection
-            self._actor_outputs[:] = [tuple(t.detach() for t in outputs)]
+        self._actor_outputs[:] = [tuple(t.detach() for t in outputs)]
 
     def _values(self, batch) -> None:
         """``state_value`` and ``("next", "state_value")`` of a (envs, time) batch, for GAE.
@@ -478,13 +486,17 @@ class Trainer:
         with torch.no_grad():
             self._values(batch)
             self.gae(batch)
-        # GAE has read the next observations; the minibatches copy only what the loss reads.
-        flat = batch.reshape(-1).exclude("next")
+            # GAE has read the next observations; the minibatches copy only what the loss and the KL read,
+            # with the observations normalized once.
+            flat = batch.reshape(-1).select(*LOSS_KEYS)
+            flat["policy"] = self.actor_net.norm(flat["policy"])
+            flat["critic"] = self.critic_net.norm(flat["critic"])
         size = flat.shape[0] // cfg.minibatches
         kls, losses = [], []
         for _ in range(cfg.epochs):
             # One gather per epoch; the minibatches are slices of it (a gather per minibatch cost 2 %).
-            shuffled = flat[torch.randperm(flat.shape[0])]
+            # index_select, not advanced indexing: 0.15 against 0.5-1.3 ms for the critic's 1536 x 1149.
+            shuffled = flat.apply(functools.partial(torch.index_select, dim=0, index=torch.randperm(flat.shape[0])))
             for i in range(cfg.minibatches):
                 minibatch = shuffled[i * size:(i + 1) * size]
                 minibatch["advantage"] = self.group.standardize(minibatch["advantage"])

@@ -69,7 +69,10 @@ def test_init_std_sets_a_new_policy_and_is_refused_on_resume(tmp_path):
     trainer = Trainer(dataclasses.replace(config, num_envs=2, tensorboard=False, out_dir=str(tmp_path)))
     assert torch.allclose(trainer.actor_net.log_std.exp(), torch.full((29,), 0.3))
     trainer.close()
+    flat = TrainConfig(**_train_overrides(build_parser().parse_args(["train", "--long-horizon", "flat"])))
+    assert flat.model.long_horizon == "flat" and flat.model.init_std == 1.0
     for argv in (["train", "--init-std", "0.3", "--resume"], ["train", "--init-std", "0"],
-                 ["train", "--init-std", "0.3", "--init-from", "x.pt"]):
+                 ["train", "--init-std", "0.3", "--init-from", "x.pt"], ["train", "--long-horizon", "conv"],
+                 ["train", "--long-horizon", "flat", "--resume"]):
         with pytest.raises(CLIError):
             _train_overrides(build_parser().parse_args(argv))

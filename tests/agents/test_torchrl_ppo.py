@@ -12,7 +12,15 @@ import torch
 from agents.evaluate import evaluate, write_results
 from agents.policies import CheckpointPolicy, FeedforwardPolicy
 from agents.torchrl.checkpoint_io import load_checkpoint
-from agents.torchrl.models import Actor, ActorLayout, FutureMotionEncoder, ModelConfig, RunningNorm
+from agents.torchrl.models import (
+    Actor,
+    ActorLayout,
+    FutureMotionEncoder,
+    ModelConfig,
+    PreNormalized,
+    RunningNorm,
+    row_moments,
+)
 from agents.torchrl.train import (
     CHECKPOINT_NAME,
     POLICY_NAME,
@@ -167,6 +175,44 @@ def test_actor_reads_long_horizon_through_the_encoder():
     without = Actor(ActorLayout.from_structure(structure), 29, ModelConfig(actor_hidden=(16,), use_future_encoder=False))
     torch.testing.assert_close(without(changed)[0], without(obs)[0])  # w/o F.C. ignores the long horizon
     assert scale.shape == (2, 29) and torch.all(scale == 1.0)
+
+
+def test_flat_actor_is_a_plain_mlp_over_the_whole_observation():
+    structure = {"current_target": slice(0, 98), "short_future_targets": slice(98, 294),
+                 "long_future_targets": slice(294, 784), "motion_anchor_ori_b": slice(784, 790),
+                 "prev_actions": slice(851, 880)}
+    layout = ActorLayout.from_structure(structure)
+    actor = Actor(layout, 29, ModelConfig(actor_hidden=(16,), long_horizon="flat"))
+    assert not hasattr(actor, "encoder") and actor.body[0].in_features == 880
+    obs = torch.randn(2, 880)
+    expected = actor.body(torch.clamp((obs - actor.norm.mean.float()) / (1 + 1e-4) ** 0.5, -5, 5))
+    torch.testing.assert_close(actor(obs)[0], expected)
+    with pytest.raises(ValueError, match="long_horizon"):
+        ModelConfig(long_horizon="conv")
+    swapped = {**structure, "long_future_targets": slice(0, 490), "current_target": slice(490, 588),
+               "short_future_targets": slice(588, 784)}
+    with pytest.raises(ValueError, match="in order"):
+        ActorLayout.from_structure(swapped)
+
+
+def test_loss_reads_normalized_inputs_with_the_parameters_in_checkpoint_order(tmp_path):
+    trainer = Trainer(TrainConfig(**SMALL, out_dir=str(tmp_path), tensorboard=False))
+    # Optimizer states in checkpoints are keyed by position: actor then critic, as before the wrappers.
+    expected = [*trainer.actor_net.parameters(), *trainer.critic_net.parameters()]
+    assert [id(p) for p in trainer.loss.parameters()] == [id(p) for p in expected]
+    for net, width in ((trainer.actor_net, 880), (trainer.critic_net, trainer.critic_net.body[0].in_features)):
+        net.norm.update(torch.randn(64, width) * 3 + 1)
+        x = torch.randn(5, width) * 3 + 1
+        torch.testing.assert_close(PreNormalized(net)(net.norm(x)), net(x))
+    trainer.close()
+
+
+def test_row_moments_match_torch():
+    x = torch.randn(300, 7) * torch.arange(1.0, 8.0) + 3.0
+    mean, var = row_moments(x)
+    assert mean.dtype == torch.float64
+    torch.testing.assert_close(mean, x.double().mean(0))
+    torch.testing.assert_close(var, x.double().var(0, unbiased=False))
 
 
 def test_evaluate_and_export_replay(trained, tmp_path):
