@@ -69,8 +69,12 @@ def stage1_epochs(dataset: str, sources: tuple[str, ...], steps: int) -> int:
 
 
 def plan(dataset: str, runs: Path, stage1_steps: int = 1_200, stage2_epochs: int = 30,
-         ground_epochs: int = 30) -> list[Run]:
-    """Every run of the three tables, in dependency order."""
+         ground_epochs: int = 30, seed: int = 0, tables: tuple[str, ...] | None = None) -> list[Run]:
+    """The runs of ``tables`` (default: all three) and the runs they start from, in dependency order.
+
+    ``seed`` seeds every run (initialisation and data order); another seed in another ``runs`` folder
+    repeats the study.
+    """
     general, both = ("ego_general",), ("ego_general", "text_only")
 
     def stage1(name, sources, model, modality, after=GROUND):
@@ -78,15 +82,15 @@ def plan(dataset: str, runs: Path, stage1_steps: int = 1_200, stage2_epochs: int
                 "--epochs", str(stage1_epochs(dataset, sources, stage1_steps))]
         for source in sources:
             args += ["--source", source]
-        return Run(name, "train", tuple(args), after)
+        return Run(name, "train", (*args, "--seed", str(seed)), after)
 
     def stage2(name, start, modality):
         return Run(name, "train", ("--preset", "stage2", "--model", str(runs / start / "final"), "--modality",
-                                   modality, "--epochs", str(stage2_epochs)), start)
+                                   modality, "--epochs", str(stage2_epochs), "--seed", str(seed)), start)
 
     ground = str(runs / GROUND / "final")
-    return [
-        Run(GROUND, "ground", ("--epochs", str(ground_epochs))),
+    every = [
+        Run(GROUND, "ground", ("--epochs", str(ground_epochs), "--seed", str(seed))),
         stage1("general", general, ground, "image_text"),
         stage1("general_text", both, ground, "image_text"),
         stage2("all", "general_text", "image_text"),
@@ -96,6 +100,13 @@ def plan(dataset: str, runs: Path, stage1_steps: int = 1_200, stage2_epochs: int
         stage2("image_all", "image_s1", "image"),
         stage1("gpt_general", general, "tiny-gpt", "text", after=None),
     ]
+    by_name = {run.name: run for run in every}
+    needed = {name for table in (tables or TABLES) for _, _, steps in TABLES[table][0] for name in steps}
+    for name in list(needed):
+        while (after := by_name[name].after) is not None:
+            needed.add(after)
+            name = after
+    return [run for run in every if run.name in needed]
 
 
 def train_all(runs: list[Run], runs_dir: Path, dataset: str, jobs: int) -> None:
@@ -175,6 +186,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--stage1-steps", type=int, default=1_200)
     parser.add_argument("--stage2-epochs", type=int, default=30)
     parser.add_argument("--ground-epochs", type=int, default=30)
+    parser.add_argument("--seed", type=int, default=0, help="seed of every run (use another --runs folder)")
+    parser.add_argument("--tables", nargs="+", choices=list(TABLES), default=list(TABLES),
+                        help="the tables to train and score (default: all three)")
     args = parser.parse_args(argv)
     if args.jobs < 1 or args.per_set < 0 or args.repetitions < 2:
         parser.error("--jobs must be >= 1, --per-set >= 0 and --repetitions >= 2")
@@ -183,7 +197,8 @@ def main(argv: list[str] | None = None) -> int:
     if not (Path(args.dataset) / "manifest.json").is_file():
         parser.exit(2, f"generation_ablation: {args.dataset} is not a built dataset (no manifest.json)\n")
     runs_dir = Path(args.runs)
-    runs = plan(args.dataset, runs_dir, args.stage1_steps, args.stage2_epochs, args.ground_epochs)
+    runs = plan(args.dataset, runs_dir, args.stage1_steps, args.stage2_epochs, args.ground_epochs, args.seed,
+                tuple(args.tables))
     if args.train:
         train_all(runs, runs_dir, args.dataset, args.jobs)
     missing = [r.name for r in runs if not (runs_dir / r.name / "history.json").is_file()]
@@ -202,9 +217,11 @@ def main(argv: list[str] | None = None) -> int:
     scored: dict[tuple[str, str], dict] = {}
     text = [f"Generation ablations on {args.dataset} (test splits, greedy), scored by {args.evaluator}; mean ± 95 % "
             f"interval over {args.repetitions} repetitions. Budget (one thread per run): stage 1 "
-            f"{args.stage1_steps:,} steps, stage 2 {args.stage2_epochs} epochs of ego-interaction, batch {BATCH}; the image "
+            f"{args.stage1_steps:,} steps, stage 2 {args.stage2_epochs} epochs of ego-interaction, batch {BATCH}, seed "
+            f"{args.seed}; the image "
             f"models share one stage-0 grounding run ({budget(runs_dir, (GROUND,))}).\n"]
-    for table, (entries, test_sets) in TABLES.items():
+    for table in args.tables:
+        entries, test_sets = TABLES[table]
         results = []
         for test_set in test_sets:
             results.append(real_row(evaluator, rows_of[test_set], test_set, args.repetitions))

@@ -53,6 +53,16 @@ def test_every_run_trains_at_its_budget_and_a_second_call_starts_nothing(dataset
     assert "start" not in capsys.readouterr().out
 
 
+def test_a_table_plans_only_its_runs_and_the_seed_reaches_every_run(dataset, tmp_path, load_benchmark):
+    ablation = load_benchmark("generation_ablation")
+    runs = ablation.plan(str(dataset), tmp_path, stage1_steps=2, seed=7, tables=("modality",))
+    assert [r.name for r in runs] == [ablation.GROUND, "general_text", "all", "text_s1", "text_all", "image_s1",
+                                      "image_all"]
+    assert all(r.args[r.args.index("--seed") + 1] == "7" for r in runs)
+    assert [r.name for r in ablation.plan(str(dataset), tmp_path, stage1_steps=2, tables=("baseline",))] == [
+        ablation.GROUND, "general", "gpt_general"]
+
+
 def test_bad_arguments_are_one_line_and_status_2(tmp_path, capsys, load_benchmark):
     ablation = load_benchmark("generation_ablation")
     with pytest.raises(SystemExit) as exc:
