@@ -114,13 +114,13 @@ def _generation(args: argparse.Namespace):
 
 
 def _generator(args: argparse.Namespace):
-    from generation.vlm.model import MotionGenerator
+    from generation.vlm.loading import load_generator
 
     folder = Path(args.generator)
     if not (folder / "config.json").is_file():
         raise env_cli.CLIError(f"no generator at {folder} (a folder written by `zerowbc vlm train`)")
     try:
-        return MotionGenerator.from_pretrained(folder)
+        return load_generator(folder)
     except (OSError, ValueError, KeyError) as error:
         raise env_cli.CLIError(f"cannot load the generator in {folder}: {error}") from error
 

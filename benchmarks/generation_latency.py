@@ -23,7 +23,7 @@ import time
 import torch
 
 from generation.data.reader import read_split
-from generation.vlm.model import MotionGenerator
+from generation.vlm.loading import load_generator
 
 
 def timed(fn, repeats: int) -> tuple[float, float, float, object]:
@@ -45,7 +45,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     torch.set_num_threads(args.threads)
 
-    generator = MotionGenerator.from_pretrained(args.generator)
+    generator = load_generator(args.generator)
     row = read_split(args.dataset, "test", sources=["ego_interaction"])[0]
     image, text = row["image"], row["instruction"]
     prefix = generator.generate_tokens(image, text, max_tokens=8).codes

@@ -27,7 +27,7 @@ from generation.data.render import EgoRenderer
 from generation.data.scene import Pose2D
 from generation.data.scene_props import StagedScene, place, staged_from_dict
 from generation.smpl.motion import forward_kinematics
-from generation.vlm.model import MotionGenerator
+from generation.vlm.loading import load_generator
 
 
 def moved(staged: StagedScene, shift: np.ndarray) -> StagedScene:
@@ -49,7 +49,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     torch.set_num_threads(1)
 
-    generator = MotionGenerator.from_pretrained(args.generator)
+    generator = load_generator(args.generator)
     table = read_split(args.dataset, "test", sources=["ego_interaction"])
     rows = [table[i] for i in range(len(table)) if table[i]["task"] == args.task][: args.samples]
     if not rows:

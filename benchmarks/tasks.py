@@ -96,10 +96,10 @@ def _init(settings: dict) -> None:
     from agents.policies import load_policy
     from generation.data.render import EgoRenderer
     from generation.pipeline.trial import PipelineConfig, local_generation, scene_retargeter
-    from generation.vlm.model import MotionGenerator
+    from generation.vlm.loading import load_generator
 
     config = PipelineConfig(max_tokens=settings["max_tokens"], hold_s=settings["hold_s"])
-    generator = MotionGenerator.from_pretrained(settings["generator"])
+    generator = load_generator(settings["generator"])
     _STATE.update(settings=settings, config=config, renderer=EgoRenderer(), retargeter=scene_retargeter(config),
                   generator=generator, generate=local_generation(generator), policy=load_policy(settings["policy"]),
                   general=load_policy(settings["general_policy"]) if settings["general_policy"] else None)

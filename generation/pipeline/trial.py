@@ -114,7 +114,7 @@ GenerateFn = Callable[[np.ndarray | None, str, int | None], Generated]  # (image
 
 
 def local_generation(generator) -> GenerateFn:
-    """Generation in this process, with a :class:`generation.vlm.model.MotionGenerator`."""
+    """Generation in this process, with a generator of either kind (:func:`generation.vlm.loading.load_generator`)."""
     return lambda image, instruction, max_tokens: generate(generator, image, instruction, max_tokens)
 
 

@@ -18,7 +18,7 @@ from PIL import Image
 
 from generation.server.settings import ServerSettings
 from generation.smpl.motion import SMPLMotion
-from generation.vlm.model import MotionGenerator
+from generation.vlm.loading import load_generator
 from zerowbc_envs.motion.clip import MotionClip
 
 logger = logging.getLogger(__name__)
@@ -50,12 +50,12 @@ def clip_npz_bytes(clip: MotionClip) -> bytes:
 
 
 class GenerationService:
-    """One MotionGenerator (and a Retargeter when retargeting is allowed), loaded at construction."""
+    """One motion generator of either kind (and a Retargeter when retargeting is allowed), loaded at construction."""
 
     def __init__(self, settings: ServerSettings) -> None:
         start = time.perf_counter()
         self.settings = settings
-        self.generator = MotionGenerator.from_pretrained(settings.generator, device=settings.device)
+        self.generator = load_generator(settings.generator, device=settings.device)
         self.retargeter = None
         if settings.allow_retarget:
             from generation.retarget.ik import Retargeter  # mink and the G1 model: only when used
@@ -79,7 +79,7 @@ class GenerationService:
             raise ValueError("this service was built without retargeting")
         with self._lock:
             try:
-                self.generator.prompts.prompt_ids(instruction, None)  # the template's checks, before any work
+                self.generator.sample(instruction)  # the prompt's checks, before any work
             except ValueError as error:
                 raise InstructionError(str(error)) from None
             timings: dict[str, float] = {}

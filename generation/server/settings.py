@@ -17,7 +17,7 @@ FORM_OVERHEAD_BYTES = 64 << 10
 class ServerSettings:
     """The generation server's configuration (``zerowbc serve`` flags map onto these fields)."""
 
-    generator: str | os.PathLike  # a MotionGenerator folder (config.json, generator.json, motion_tokenizer/)
+    generator: str | os.PathLike  # a generator folder (config.json, generator.json, motion_tokenizer/)
     max_image_bytes: int = 4 * MIB  # an egocentric PNG at 240x320 is ~30 kB; 4 MiB leaves room for big JPEGs
     max_image_side: int = 2048  # pixels, either side, checked from the header before decoding
     max_instruction_chars: int = 500

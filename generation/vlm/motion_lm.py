@@ -19,6 +19,7 @@ from transformers import LogitsProcessorList
 
 from generation.smpl.motion import SMPLMotion
 from generation.vlm.decoding import MotionTokenConstraint, MotionTokens, generation_config, parse_answer
+from generation.vlm.modality import ablate
 
 
 class MotionTokenLM:
@@ -42,12 +43,18 @@ class MotionTokenLM:
     def device(self) -> torch.device:
         return self.model.device
 
+    def model_inputs(self, image: Any, instruction: str) -> tuple[Any, str]:
+        """(image or None, instruction) as this model reads them: what its training modality withheld is
+        withheld here too (a text model drops the image; an image model reads the neutral instruction)."""
+        return ablate(image, instruction, self.settings.modality)
+
     @torch.no_grad()
     def generate_tokens_batch(self, images: Sequence[Any], instructions: Sequence[str], mode: str = "greedy",
                               temperature: float = 1.0, top_k: int = 0, max_tokens: int | None = None,
                               prefix_codes: Sequence[Sequence[int] | np.ndarray] | None = None,
                               horizon: int | None = None, seed: int | None = None) -> list[MotionTokens]:
-        """Motion codes for each (image or None, instruction), decoded together.
+        """Motion codes for each (image or None, instruction), decoded together, each seen as
+        :meth:`model_inputs` says.
 
         Full mode: up to ``max_tokens`` codes (default ``settings.max_tokens``), at least one, ending at
         ``<motion_end>``. Short-horizon mode (``horizon``): at most ``horizon`` *new* codes continuing the
@@ -74,7 +81,8 @@ class MotionTokenLM:
             cap = horizon
             # A continuation may end at once, a fresh answer may not; rows differ only when prefixes do.
             min_codes = 0 if all(len(p) for p in prefixes) else 1
-        samples = [self.sample(text, image, prefix_codes=p) for image, text, p in zip(images, instructions, prefixes)]
+        seen = [self.model_inputs(image, text) for image, text in zip(images, instructions)]
+        samples = [self.sample(text, image, prefix_codes=p) for (image, text), p in zip(seen, prefixes)]
         batch = self.collate(samples, padding_side="left")
         width = batch["input_ids"].shape[1]
         config = generation_config(self.vocab, self.pad_id, cap, mode=mode, temperature=temperature, top_k=top_k)

@@ -2,9 +2,12 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 import torch
+from PIL import Image
 
 from generation.vlm.loading import load_generator
 from generation.vlm.model import MotionGenerator
@@ -111,3 +114,24 @@ def test_a_modality_run_shows_only_its_input_and_records_it(small_dataset, vqvae
     with pytest.raises(ValueError, match="trained on modality"):
         VLMTrainer(VLMTrainConfig.preset("tiny-test", stage="stage2", model=str(tmp_path / FINAL_DIR),
                                          dataset=str(small_dataset), out_dir=str(tmp_path / "s2"), modality=other))
+
+
+def test_a_model_reads_only_its_modality_and_the_text_baseline_serves(gpt, tmp_path):
+    from generation.server.service import GenerationService
+    from generation.server.settings import ServerSettings
+    from generation.vlm.modality import NEUTRAL_INSTRUCTION
+
+    image = np.full((28, 28, 3), 128, np.uint8)
+    assert gpt.model_inputs(image, "kick the ball") == (None, "kick the ball")
+    # An image handed to the text baseline is withheld, as in its training, not refused.
+    np.testing.assert_array_equal(gpt.generate_tokens(image, "kick the ball", max_tokens=5).codes,
+                                  gpt.generate_tokens(None, "kick the ball", max_tokens=5).codes)
+    text_settings = gpt.settings
+    gpt.settings = dataclasses.replace(text_settings, modality="image")
+    assert gpt.model_inputs(image, "kick the ball") == (image, NEUTRAL_INSTRUCTION)
+    gpt.settings = text_settings
+    gpt.save_pretrained(tmp_path / "gpt")
+    service = GenerationService(ServerSettings(tmp_path / "gpt", allow_retarget=False))
+    result = service.run(Image.fromarray(image), "kick the ball", max_tokens=5)
+    np.testing.assert_array_equal(result.codes, gpt.generate_tokens(None, "kick the ball", max_tokens=5).codes)
+    assert result.motion.num_frames > 0
