@@ -28,6 +28,7 @@ if "NUMBA_THREADING_LAYER" not in os.environ:
     numba.config.THREADING_LAYER = "workqueue"
 
 METRIC_COLUMNS: tuple[str, ...] = ("mpjpe", "mpjae", "mpjve", "mpipe", "mpive")
+M_MPJPE, M_MPJAE, M_MPJVE, M_MPIPE, M_MPIVE = (METRIC_COLUMNS.index(name) for name in METRIC_COLUMNS)
 N_TERMS = len(rew.KERNEL_TERMS)
 _R_IP = REF_COLUMNS["inter_pos_w"].start
 _R_IV = REF_COLUMNS["inter_vel_w"].start
@@ -85,21 +86,21 @@ def _metrics(body_pos, joint_pos, joint_vel, body_vel, ref, inter, out) -> None:
     for n in range(N_B):
         e += np.sqrt((body_pos[n, 0] - ref[_R_BP + 3 * n]) ** 2 + (body_pos[n, 1] - ref[_R_BP + 3 * n + 1]) ** 2
                      + (body_pos[n, 2] - ref[_R_BP + 3 * n + 2]) ** 2)
-    out[0] = e / N_B
+    out[M_MPJPE] = e / N_B
     ea = 0.0
     ev = 0.0
     for j in range(N_J):
         ea += abs(joint_pos[j] - ref[_R_JP + j])
         ev += abs(joint_vel[j] - ref[_R_JV + j])
-    out[1] = ea / N_J
-    out[2] = ev / N_J
+    out[M_MPJAE] = ea / N_J
+    out[M_MPJVE] = ev / N_J
     ep = 0.0
     eq = 0.0
     for k in range(inter.shape[0]):
         ep += np.sqrt(rew.sq_dist(body_pos[inter[k]], ref, _R_IP + 3 * k))
         eq += np.sqrt(rew.sq_dist(body_vel[inter[k]], ref, _R_IV + 3 * k))
-    out[3] = ep / inter.shape[0]
-    out[4] = eq / inter.shape[0]
+    out[M_MPIPE] = ep / inter.shape[0]
+    out[M_MPIVE] = eq / inter.shape[0]
 
 
 # ---------------------------------------------------------------- packed constants

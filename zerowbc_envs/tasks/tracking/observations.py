@@ -94,6 +94,11 @@ _R_IW = REF_COLUMNS["inter_root_ang_vel_w"].start
 _T_GI = TARGET_LAYOUT["g_inter"].start
 _T_RH = TARGET_LAYOUT["root_height_ref"].start
 _T_RO = TARGET_LAYOUT["root_ori_ref_6d"].start
+_P_AO = PROPRIO_LAYOUT["motion_anchor_ori_b"].start
+_P_AV = PROPRIO_LAYOUT["base_ang_vel"].start
+_P_JP = PROPRIO_LAYOUT["joint_pos"].start
+_P_JV = PROPRIO_LAYOUT["joint_vel"].start
+_P_PA = PROPRIO_LAYOUT["prev_actions"].start
 
 
 @jr.jit
@@ -139,13 +144,13 @@ def write_proprioception(root_quat: np.ndarray, root_quat_ref: np.ndarray, ang_v
     """The 96 proprioceptive values in PROPRIO_LAYOUT order."""
     q = scratch[0:4]
     jr.quat_conj_mul(root_quat, root_quat_ref, q)
-    jr.to_6d(q, out[0:6])
+    jr.to_6d(q, out[_P_AO:_P_AO + 6])
     for i in range(3):
-        out[6 + i] = ang_vel_b[i]
+        out[_P_AV + i] = ang_vel_b[i]
     for j in range(N_JOINTS):
-        out[9 + j] = joint_pos[j] - default_joint_pos[j]
-        out[9 + N_JOINTS + j] = joint_vel[j]
-        out[9 + 2 * N_JOINTS + j] = last_action[j]
+        out[_P_JP + j] = joint_pos[j] - default_joint_pos[j]
+        out[_P_JV + j] = joint_vel[j]
+        out[_P_PA + j] = last_action[j]
 
 
 @jr.jit
