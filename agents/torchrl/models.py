@@ -114,7 +114,8 @@ def mlp(sizes: list[int], activation=nn.ELU) -> nn.Sequential:
     for i in range(len(sizes) - 1):
         layers.append(nn.Linear(sizes[i], sizes[i + 1]))
         if i < len(sizes) - 2:
-            layers.append(activation())
+            # In place: a linear layer's backward does not read its output, so no copy is kept.
+            layers.append(activation(inplace=True))
     return nn.Sequential(*layers)
 
 
