@@ -187,6 +187,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--stage2-epochs", type=int, default=30)
     parser.add_argument("--ground-epochs", type=int, default=30)
     parser.add_argument("--seed", type=int, default=0, help="seed of every run (use another --runs folder)")
+    parser.add_argument("--decoding", choices=("greedy", "sample"), default="greedy",
+                        help="how the scored motions are decoded (benchmarks/generation_table.py)")
     parser.add_argument("--tables", nargs="+", choices=list(TABLES), default=list(TABLES),
                         help="the tables to train and score (default: all three)")
     args = parser.parse_args(argv)
@@ -215,7 +217,7 @@ def main(argv: list[str] | None = None) -> int:
     evaluator = MotionTextEvaluator.from_pretrained(args.evaluator)
     rows_of = {s: test_rows(args.dataset, s, args.per_set) for s in ("ego_general", "ego_interaction")}
     scored: dict[tuple[str, str], dict] = {}
-    text = [f"Generation ablations on {args.dataset} (test splits, greedy), scored by {args.evaluator}; mean ± 95 % "
+    text = [f"Generation ablations on {args.dataset} (test splits, {args.decoding}), scored by {args.evaluator}; mean ± 95 % "
             f"interval over {args.repetitions} repetitions. Budget (one thread per run): stage 1 "
             f"{args.stage1_steps:,} steps, stage 2 {args.stage2_epochs} epochs of ego-interaction, batch {BATCH}, seed "
             f"{args.seed}; the image "
@@ -230,7 +232,7 @@ def main(argv: list[str] | None = None) -> int:
                 if key not in scored:
                     generator = load_generator(runs_dir / run / "final")
                     scored[key] = generated_row(evaluator, generator, rows_of[test_set], test_set, label, None,
-                                                args.repetitions)
+                                                args.repetitions, args.decoding)
                 results.append({**scored[key], "method": f"{label} ({scored[key]['method'].rsplit('(', 1)[1]}",
                                 "budget": budget(runs_dir, steps)})
         atomic_write_text(Path(args.out) / f"{table}.csv", csv_text(results, extra=("budget",)))

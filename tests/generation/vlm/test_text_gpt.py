@@ -135,3 +135,17 @@ def test_a_model_reads_only_its_modality_and_the_text_baseline_serves(gpt, tmp_p
     result = service.run(Image.fromarray(image), "kick the ball", max_tokens=5)
     np.testing.assert_array_equal(result.codes, gpt.generate_tokens(None, "kick the ball", max_tokens=5).codes)
     assert result.motion.num_frames > 0
+
+
+def test_table_decodes_greedy_or_seeded_samples_and_counts_the_answers_that_ended(gpt, small_dataset,
+                                                                                    load_benchmark):
+    table = load_benchmark("generation_table")
+    rows = table.test_rows(str(small_dataset), "ego_interaction", 4)
+    greedy, _, ended = table.generate(gpt, rows, "text")
+    expected = [gpt.generate_tokens(None, r["instruction"]) for r in rows]
+    assert ended == np.mean([bool(a.ended) for a in expected])
+    assert [m.num_frames for m in greedy] == [4 * len(a.codes) for a in expected]
+    first, _, _ = table.generate(gpt, rows, "text", "sample")
+    again, _, _ = table.generate(gpt, rows, "text", "sample")
+    assert all(np.array_equal(a.trans, b.trans) for a, b in zip(first, again))  # seeded per batch
+    assert any(a.num_frames != b.num_frames or not np.allclose(a.trans, b.trans) for a, b in zip(first, greedy))
