@@ -217,11 +217,11 @@ def main(argv: list[str] | None = None) -> int:
     evaluator = MotionTextEvaluator.from_pretrained(args.evaluator)
     rows_of = {s: test_rows(args.dataset, s, args.per_set) for s in ("ego_general", "ego_interaction")}
     scored: dict[tuple[str, str], dict] = {}
-    text = [f"Generation ablations on {args.dataset} (test splits, {args.decoding}), scored by {args.evaluator}; mean ± 95 % "
-            f"interval over {args.repetitions} repetitions. Budget (one thread per run): stage 1 "
-            f"{args.stage1_steps:,} steps, stage 2 {args.stage2_epochs} epochs of ego-interaction, batch {BATCH}, seed "
-            f"{args.seed}; the image "
-            f"models share one stage-0 grounding run ({budget(runs_dir, (GROUND,))}).\n"]
+    text = [f"Generation ablations on {args.dataset} (test splits, {args.decoding}), scored by {args.evaluator}; "
+            f"mean ± 95 % interval over {args.repetitions} repetitions. Budget (one thread per run): stage 1 "
+            f"{args.stage1_steps:,} steps, stage 2 {args.stage2_epochs} epochs of ego-interaction, batch {BATCH}, "
+            f"seed {args.seed}; the image models share one stage-0 grounding run "
+            f"({budget(runs_dir, (GROUND,))}).\n"]
     for table in args.tables:
         entries, test_sets = TABLES[table]
         results = []

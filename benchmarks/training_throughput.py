@@ -9,7 +9,8 @@ Every trainer runs in this process on the native vector env with the training pr
 ``--minibatches``) and actor and critic MLPs [512, 256, 128]. Ours runs twice: with the paper's
 actor, whose future-motion encoder reads the long-horizon targets, and with the plain MLP actor over
 the whole policy observation (``ModelConfig(long_horizon="flat")``), the peers' network, which is the
-same work as theirs. Ours and rsl_rl normalize inputs, SB3 does not. The trainers take turns, one iteration each per
+same work as theirs. Ours and rsl_rl normalize inputs, SB3 does not. All share one process, and so
+the allocator setting of agents.torchrl.allocator. The trainers take turns, one iteration each per
 round, so that a load that drifts on a shared machine weighs on all of them alike; the first round
 is a warm-up and not counted. Prints the collection, update and total time per iteration, the env
 steps per second of each and how many times faster ours is, the ratio of our training to

@@ -210,7 +210,7 @@ class Actor(nn.Module):
         else:
             # The first layer as two products over its weight's column blocks: the observation needs no
             # gradient, so backward forms the input gradient for the encoder's 128 columns alone, not
-            # for all 518 (a quarter of that GEMM).
+            # for all 518 (three quarters of that GEMM saved).
             direct = torch.cat([x[..., self.layout.near], x[..., self.layout.proprio]], dim=-1)
             long = x[..., self.layout.long].reshape(-1, self.layout.long_frames, TARGET_DIM)
             encoded = self.encoder(long).reshape(*x.shape[:-1], -1)

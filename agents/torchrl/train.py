@@ -290,9 +290,9 @@ class Trainer:
         # functional=False: the loss calls the modules as they are (no parameter swap per call; same values).
         loss_actor = PreNormalized(self.actor_net)
         loss_critic = ValueOperator(PreNormalized(self.critic_net), in_keys=["critic"])
-        self.loss = ClipPPOLoss(probabilistic_actor(loss_actor), loss_critic, clip_epsilon=config.clip, entropy_coeff=config.entropy,
-                                critic_coeff=config.value_coef, loss_critic_type="l2", normalize_advantage=False,
-                                functional=False, log_explained_variance=False)
+        self.loss = ClipPPOLoss(probabilistic_actor(loss_actor), loss_critic, clip_epsilon=config.clip,
+                                entropy_coeff=config.entropy, critic_coeff=config.value_coef, loss_critic_type="l2",
+                                normalize_advantage=False, functional=False, log_explained_variance=False)
         # No value network: _values() writes the values GAE reads (one critic pass instead of two).
         self.gae = GAE(gamma=config.gamma, lmbda=config.lam, value_network=None, average_gae=False)
         # Fused: one kernel for all 1.26 M parameters, 2.6 ms a step against 7.4 for the default on this CPU.
