@@ -10,9 +10,9 @@ are fixed). ``goal_m`` is the mean distance from where the motion's pelvis ends 
 box goes), over the samples that have one: the image shows where the target is, the text rarely
 does, so this is where a generator's use of the image shows. ``ended`` is the share of answers that
 reached ``<motion_end>`` within the token cap: greedy decoding of a weak model can repeat one code until
-the cap. Rows are ``LABEL=FOLDER[@inputs]`` with inputs ``image_text``, ``text`` (no image) or ``image`` (the instruction replaced by the same neutral sentence for
-every sample); without ``@`` a row gets the inputs its model was trained on (its settings' modality). A row
-whose inputs differ from those its model was trained on withholds them at inference only; the paper's
+the cap. Rows are ``LABEL=FOLDER[@inputs]`` with inputs ``image_text``, ``text`` (no image) or
+``image`` (the instruction replaced by the same neutral sentence for every sample); without ``@`` a row
+gets the inputs its model was trained on (its settings' modality). A row whose inputs differ from those its model was trained on withholds them at inference only; the paper's
 modality ablation trains a model per input (benchmarks/generation_ablation.py). FOLDER may be a Qwen2.5-VL
 generator or the text-only baseline (generation.vlm.loading).
 
