@@ -12,9 +12,11 @@ does, so this is where a generator's use of the image shows. ``ended`` is the sh
 reached ``<motion_end>`` within the token cap: greedy decoding of a weak model can repeat one code until
 the cap. Rows are ``LABEL=FOLDER[@inputs]`` with inputs ``image_text``, ``text`` (no image) or
 ``image`` (the instruction replaced by the same neutral sentence for every sample); without ``@`` a row
-gets the inputs its model was trained on (its settings' modality). A row whose inputs differ from those its model was trained on withholds them at inference only; the paper's
-modality ablation trains a model per input (benchmarks/generation_ablation.py). FOLDER may be a Qwen2.5-VL
-generator or the text-only baseline (generation.vlm.loading).
+gets the inputs its model was trained on (its settings' modality). A row whose inputs differ from those
+its model was trained on withholds them at inference only; the paper's modality ablation trains a model
+per input (benchmarks/generation_ablation.py). FOLDER may be a Qwen2.5-VL generator or the text-only
+baseline (generation.vlm.loading); a model never sees an input its training withheld
+(MotionTokenLM.model_inputs).
 
     python benchmarks/generation_table.py --dataset outputs/egosynth_v1 \\
         --generator "ours=runs/vlm_stage2/final" --generator "ours, text withheld=runs/vlm_stage2/final@text" \\
