@@ -184,7 +184,7 @@ def build_parser() -> argparse.ArgumentParser:
                        help="fail on any unreadable motion file of --motions (default: list them and go on)")
     for name, kind in (("iterations", int), ("num_envs", int), ("steps_per_env", int), ("epochs", int),
                        ("minibatches", int), ("learning_rate", float), ("entropy", float), ("seed", int),
-                       ("checkpoint_every", int), ("torch_threads", int),
+                       ("checkpoint_every", int), ("torch_threads", int), ("collection_threads", int),
                        ("reset_noise_scale", float), ("kl_target", float)):
         train.add_argument(f"--{name.replace('_', '-')}", dest=name, type=kind)
     train.add_argument("--clip-negative-rewards", dest="clip_negative_rewards", action=argparse.BooleanOptionalAction,

@@ -73,7 +73,8 @@ class Ours:
 
     def iteration(self) -> tuple[float, float]:
         start = time.perf_counter()
-        batch = next(self.batches)
+        with self.trainer.collection_threads():
+            batch = next(self.batches)
         collect = time.perf_counter() - start
         start = time.perf_counter()
         self.trainer._update(batch)

@@ -10,6 +10,7 @@ and pushed back to the env every iteration; everything is checkpointed atomicall
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import functools
 import json
@@ -117,6 +118,11 @@ class TrainConfig:
     out_dir: str = "runs/tracker"
     seed: int = 0
     torch_threads: int | None = None
+    # torch's threads while collecting: the policy's batch of num_envs rows is small, and OpenMP workers
+    # spinning after each parallel region took cores from the physics threads (TorchRL's reset merge
+    # took 0.45 ms per call instead of 0.04). The update keeps torch_threads. None: the update's count
+    # (a CPU policy over thousands of envs on many cores needs them; on a GPU the policy runs there).
+    collection_threads: int | None = 1
     # Where the networks, the rollout batch and the update live; physics stays on the CPU (MuJoCo's C
     # backend, one thread per core), so a GPU machine trains with its cores stepping and its GPU learning.
     device: str = "cpu"
@@ -136,6 +142,10 @@ class TrainConfig:
                 raise ValueError(f"{name} must be a whole number >= 1, got {value!r}")
         if self.torch_threads is not None and self.torch_threads < 1:
             raise ValueError(f"torch_threads must be >= 1, got {self.torch_threads}")
+        if self.collection_threads is not None and (isinstance(self.collection_threads, bool)
+                                                    or not isinstance(self.collection_threads, int)
+                                                    or self.collection_threads < 1):
+            raise ValueError(f"collection_threads must be a whole number >= 1, got {self.collection_threads!r}")
         try:
             kind = torch.device(self.device).type
         except (RuntimeError, TypeError):
@@ -215,7 +225,8 @@ def build_modules(structure: dict, action_dim: int, critic_dim: int, config: Mod
 
 
 # Settings of one sitting that do not change what is trained; a resume may change them silently.
-SITTING_FIELDS = ("iterations", "out_dir", "checkpoint_every", "torch_threads", "device", "tensorboard",
+SITTING_FIELDS = ("iterations", "out_dir", "checkpoint_every", "torch_threads", "collection_threads", "device",
+                  "tensorboard",
                   "init_from", "init_norm_samples")
 
 
@@ -432,9 +443,14 @@ class Trainer:
             from tqdm import tqdm
 
             bar = tqdm(total=target, initial=self.iteration, unit="it")
+        batches = iter(collector)
         try:
             start = time.perf_counter()
-            for batch in collector:
+            while True:
+                with self.collection_threads():
+                    batch = next(batches, None)
+                if batch is None:
+                    break
                 stats = self._update(batch)
                 stats.update(self._feed_curriculum())
                 self.iteration += 1
@@ -460,6 +476,16 @@ class Trainer:
             if bar is not None:
                 bar.close()
         return self.history
+
+    @contextlib.contextmanager
+    def collection_threads(self):
+        """torch at ``config.collection_threads`` threads inside, at the update's count again after."""
+        update = torch.get_num_threads()
+        torch.set_num_threads(self.config.collection_threads or update)
+        try:
+            yield
+        finally:
+            torch.set_num_threads(update)
 
     def _keep_actor_outputs(self, module, inputs, outputs) -> None:
         self._actor_outputs[:] = [tuple(t.detach() for t in outputs)]

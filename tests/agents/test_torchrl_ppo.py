@@ -343,3 +343,28 @@ def test_one_critic_pass_gives_torchrl_gae(tmp_path):
     torch.testing.assert_close(ours["advantage"], reference["advantage"], atol=1e-4, rtol=1e-5)
     torch.testing.assert_close(ours["value_target"], reference["value_target"], atol=1e-4, rtol=1e-5)
     trainer.close()
+
+
+def test_collection_runs_torch_at_its_own_thread_count(tmp_path):
+    before = torch.get_num_threads()
+    trainer = Trainer(TrainConfig(**{**SMALL, "checkpoint_every": 1}, iterations=1, torch_threads=2,
+                                  out_dir=str(tmp_path), tensorboard=False))
+    seen = {"collect": set(), "update": set()}
+    step, update = trainer.env._step, trainer._update
+
+    def counted_step(td):
+        seen["collect"].add(torch.get_num_threads())
+        return step(td)
+
+    def counted_update(batch):
+        seen["update"].add(torch.get_num_threads())
+        return update(batch)
+
+    trainer.env._step, trainer._update = counted_step, counted_update
+    trainer.train(progress=False)
+    trainer.close()
+    after = torch.get_num_threads()
+    torch.set_num_threads(before)
+    assert seen == {"collect": {1}, "update": {2}} and after == 2
+    with pytest.raises(ValueError, match="collection_threads"):
+        TrainConfig(collection_threads=0)
