@@ -226,8 +226,7 @@ def build_modules(structure: dict, action_dim: int, critic_dim: int, config: Mod
 
 # Settings of one sitting that do not change what is trained; a resume may change them silently.
 SITTING_FIELDS = ("iterations", "out_dir", "checkpoint_every", "torch_threads", "collection_threads", "device",
-                  "tensorboard",
-                  "init_from", "init_norm_samples")
+                  "tensorboard", "init_from", "init_norm_samples")
 
 
 def config_changes(saved: dict, config: TrainConfig) -> dict[str, list]:
