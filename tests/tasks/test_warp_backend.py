@@ -44,6 +44,7 @@ from zerowbc_envs.motion.library import MotionLibrary  # noqa: E402
 from zerowbc_envs.scene.layout import SceneSpec  # noqa: E402
 from zerowbc_envs.scene.props import PropSpec  # noqa: E402
 from zerowbc_envs.tasks.tracking import randomization as dr  # noqa: E402
+from zerowbc_envs.tasks.tracking import warp_physics  # noqa: E402
 from zerowbc_envs.tasks.tracking.config import (  # noqa: E402
     DomainRandomizationConfig,
     ObservationNoiseConfig,
@@ -207,6 +208,31 @@ def test_randomized_worlds_diverge_and_follow_their_own_model(starts, warp):
     for env in variants:
         dr.apply_params(warp.own_model(env), model, nominal)
         mujoco.mj_setConst(warp.models[env], warp.datas[env])
+
+
+@pytest.mark.parametrize("share", [0.0, 1.0], ids=["whole_arrays", "changed_rows"])
+def test_a_changed_model_reaches_its_world_alone(starts, warp, monkeypatch, share):
+    """A world's randomized model rows reach the device, by whole arrays or by its rows alone; the others keep theirs."""
+    monkeypatch.setattr(warp_physics, "ROW_UPLOAD_SHARE", share)
+    model, ctrl = starts[0], np.tile(starts[1][0][2], (NUM_ENVS, 1))
+    nominal = dr.nominal_params(model)
+    _place(warp, starts[1])
+    warp.step(ctrl)  # uploads what earlier tests left queued
+    before = {name: getattr(warp.warp_model, name).numpy().copy() for name in PER_WORLD_FIELDS}
+    dr.apply_params(warp.own_model(2), model, dataclasses.replace(nominal, friction=0.3, torso_added_mass=1.5))
+    mujoco.mj_setConst(warp.models[2], warp.datas[2])
+    _place(warp, starts[1])
+    warp.step(ctrl)
+    after = {name: getattr(warp.warp_model, name).numpy() for name in PER_WORLD_FIELDS}
+    changed = {name for name in PER_WORLD_FIELDS if not np.array_equal(after[name][2], before[name][2])}
+    assert {"geom_friction", "body_mass"} <= changed
+    for name in PER_WORLD_FIELDS:
+        np.testing.assert_allclose(after[name][2], getattr(warp.models[2], name), rtol=1e-6, atol=1e-6)
+        others = [i for i in range(NUM_ENVS) if i != 2]
+        np.testing.assert_array_equal(after[name][others], before[name][others])
+    dr.apply_params(warp.own_model(2), model, nominal)
+    mujoco.mj_setConst(warp.models[2], warp.datas[2])
+    _place(warp, starts[1])
 
 
 def test_every_field_randomization_changes_reaches_the_worlds(starts):

@@ -81,6 +81,9 @@ PER_WORLD_FIELDS = RANDOMIZED_FIELDS + DERIVED_FIELDS
 # references and the static BVH (warp's renderer; rendering here is C MuJoCo's), dof_M0 (no warp
 # field), dof_length (warp's sleeping, off).
 UNUSED_DERIVED_FIELDS = ("cam_poscom0", "light_poscom0", "bvh_aabb", "dof_M0", "dof_length")
+# Up to this share of the worlds changing their model at once, only their rows are uploaded (a
+# randomized reset of a few worlds of thousands); above it, each field's whole array in one copy.
+ROW_UPLOAD_SHARE = 0.125
 
 # Preallocated contact pool (per world on average, shared by all worlds) and constraint rows per world:
 # a G1 lying on the floor touches it with about 30 geoms, 4 pyramid rows each, plus 29 joint limits.
@@ -344,11 +347,18 @@ class WarpPhysics:
         """Give the device the queued model rows and states; afterwards every world is post-step1."""
         m, d = self.warp_model, self.warp_data
         if self._models_to_push:
-            for env in self._models_to_push:
+            envs = sorted(self._models_to_push)
+            for env in envs:
                 for name, rows in self._field_rows.items():
                     rows[env] = getattr(self.models[env], name)
+            by_row = len(envs) <= ROW_UPLOAD_SHARE * self.num_envs
             for name, rows in self._field_rows.items():
-                getattr(m, name).assign(rows)
+                device_rows = getattr(m, name)
+                if by_row:
+                    for env in envs:
+                        device_rows[env:env + 1].assign(rows[env:env + 1])
+                else:
+                    device_rows.assign(rows)
             self._models_to_push.clear()
         if self._pending_write.any():
             if self._pending_reset.any():
