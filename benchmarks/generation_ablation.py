@@ -42,6 +42,7 @@ from pathlib import Path
 import torch
 
 from generation.data.reader import read_split
+from generation.vlm.decoding import MODES
 from zerowbc_envs.utils.atomic import atomic_write_text
 
 BATCH = 8  # the stage presets' samples per step
@@ -187,7 +188,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--stage2-epochs", type=int, default=30)
     parser.add_argument("--ground-epochs", type=int, default=30)
     parser.add_argument("--seed", type=int, default=0, help="seed of every run (use another --runs folder)")
-    parser.add_argument("--decoding", choices=("greedy", "sample"), default="greedy",
+    parser.add_argument("--decoding", choices=MODES, default="greedy",
                         help="how the scored motions are decoded (benchmarks/generation_table.py)")
     parser.add_argument("--tables", nargs="+", choices=list(TABLES), default=list(TABLES),
                         help="the tables to train and score (default: all three)")

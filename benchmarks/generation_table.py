@@ -41,6 +41,7 @@ from generation.data.reader import read_split, row_motion
 from generation.evaluator.model import MotionTextEvaluator
 from generation.evaluator.scoring import score_generated, score_real
 from generation.smpl.motion import forward_kinematics
+from generation.vlm.decoding import MODES
 from generation.vlm.loading import load_generator
 from generation.vlm.modality import MODALITIES, ablate
 from zerowbc_envs.utils.atomic import atomic_write_text
@@ -67,9 +68,6 @@ def goal_distance(motions, rows) -> float:
         if target is not None:
             gaps.append(np.linalg.norm(forward_kinematics(motion)[0][-1, 0, :2] - np.asarray(target)))
     return float(np.mean(gaps)) if gaps else float("nan")
-
-
-DECODINGS = ("greedy", "sample")
 
 
 def generate(generator, rows, inputs: str, decoding: str = "greedy", batch: int = 8) -> tuple[list, float, float]:
@@ -147,7 +145,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--per-set", type=int, default=128, help="test samples per test set (0: all)")
     parser.add_argument("--repetitions", type=int, default=20)
     parser.add_argument("--out", default="outputs/generation_table")
-    parser.add_argument("--decoding", choices=DECODINGS, default="greedy")
+    parser.add_argument("--decoding", choices=MODES, default="greedy")
     args = parser.parse_args(argv)
     torch.set_num_threads(1)
 

@@ -85,8 +85,7 @@ class Group:
         Each rank's (count, mean, variance) is gathered and merged exactly (Chan et al.'s pairwise rule),
         which keeps the precision of the two-pass moments of one process.
         """
-        mean, var = row_moments(x)
-        n = x.reshape(-1, x.shape[-1]).shape[0]
+        mean, var, n = row_moments(x)
         if not self.active:
             return mean, var, n
         packed = torch.cat([torch.tensor([float(n)], dtype=torch.float64, device=x.device), mean, var])

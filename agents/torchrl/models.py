@@ -51,15 +51,15 @@ STD_FLOOR = 1e-2
 LEGACY_STD_FLOOR = 1e-4
 
 
-def row_moments(x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-    """Mean and population variance of the rows of ``x`` (..., D), in float64, in two passes.
+def row_moments(x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, int]:
+    """Mean, population variance (float64, two passes) and count of the rows of ``x`` (..., D).
 
     Column-wise ``torch.var`` strides across rows: 8 ms for 1536 x 1149 on this project's CPU,
     against 3 ms for the mean and the mean of squared deviations.
     """
     x = x.reshape(-1, x.shape[-1]).to(torch.float64)
     mean = x.mean(0)
-    return mean, (x - mean).square_().mean(0)
+    return mean, (x - mean).square_().mean(0), x.shape[0]
 
 
 class RunningNorm(nn.Module):
@@ -86,7 +86,7 @@ class RunningNorm(nn.Module):
 
     @torch.no_grad()
     def update(self, x: torch.Tensor) -> None:
-        self.update_moments(*row_moments(x), x.reshape(-1, x.shape[-1]).shape[0])
+        self.update_moments(*row_moments(x))
 
     @torch.no_grad()
     def update_moments(self, batch_mean: torch.Tensor, batch_var: torch.Tensor, n: int) -> None:
@@ -204,9 +204,10 @@ class Actor(nn.Module):
 
     def from_normalized(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """(loc, scale) from the normalized policy observation."""
-        if self.flat or not self.config.use_future_encoder:
-            direct = x if self.flat else torch.cat([x[..., self.layout.near], x[..., self.layout.proprio]], dim=-1)
-            loc = self.body(direct)
+        if self.flat:
+            loc = self.body(x)
+        elif not self.config.use_future_encoder:
+            loc = self.body(torch.cat([x[..., self.layout.near], x[..., self.layout.proprio]], dim=-1))
         else:
             # The first layer as two products over its weight's column blocks: the observation needs no
             # gradient, so backward forms the input gradient for the encoder's 128 columns alone, not

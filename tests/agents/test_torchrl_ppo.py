@@ -209,8 +209,8 @@ def test_loss_reads_normalized_inputs_with_the_parameters_in_checkpoint_order(tm
 
 def test_row_moments_match_torch():
     x = torch.randn(300, 7) * torch.arange(1.0, 8.0) + 3.0
-    mean, var = row_moments(x)
-    assert mean.dtype == torch.float64
+    mean, var, n = row_moments(x)
+    assert mean.dtype == torch.float64 and n == 300
     torch.testing.assert_close(mean, x.double().mean(0))
     torch.testing.assert_close(var, x.double().var(0, unbiased=False))
 

@@ -28,7 +28,8 @@ if "NUMBA_THREADING_LAYER" not in os.environ:
     numba.config.THREADING_LAYER = "workqueue"
 
 METRIC_COLUMNS: tuple[str, ...] = ("mpjpe", "mpjae", "mpjve", "mpipe", "mpive")
-M_MPJPE, M_MPJAE, M_MPJVE, M_MPIPE, M_MPIVE = (METRIC_COLUMNS.index(name) for name in METRIC_COLUMNS)
+M_MPJPE, M_MPJAE, M_MPJVE, M_MPIPE, M_MPIVE = (METRIC_COLUMNS.index(name) for name in
+                                               ("mpjpe", "mpjae", "mpjve", "mpipe", "mpive"))
 N_TERMS = len(rew.KERNEL_TERMS)
 _R_IP = REF_COLUMNS["inter_pos_w"].start
 _R_IV = REF_COLUMNS["inter_vel_w"].start
