@@ -5,6 +5,12 @@ and the FID between two random halves of the real motions (FID's floor under thi
 each as mean ± 95 % interval over 20 repetitions (a new paraphrase per text, new batches and halves
 each time). A shuffled-pairs row (every text against another sample's motion) shows chance.
 
+Two more rows ask how much the scores see *where* a motion goes. The rows of ego-interaction whose
+texts (instruction and paraphrases, word for word) another row shares are scored twice: with their
+own motions, and with the motions cycled within each group of one text, so that every text meets a
+real motion of its own words in another room layout. The gap between the two rows bounds what
+R-Precision and MM-Dist can reward a generator for reading the placement from the image.
+
     python benchmarks/evaluator_table.py --dataset outputs/egosynth_v1 \\
         [--evaluator checkpoints/evaluator_cpu] [--out outputs/evaluator_table]
 
@@ -31,6 +37,37 @@ COLUMNS = ("r1", "r2", "r3", "mm_dist", "diversity", "fid_halves")
 MIN_MOTIONS = 64  # score_real's two halves of 32
 
 
+def placement_swap(texts: list, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """Rows whose text (any hashable) another row shares, and for each the row whose motion it gets:
+    a cycle within each group of one text, so that no row keeps its own motion."""
+    groups: dict = {}
+    for i, text in enumerate(texts):
+        groups.setdefault(text, []).append(i)
+    rng = np.random.default_rng(seed)
+    rows, partners = [], []
+    for members in groups.values():
+        if len(members) > 1:
+            order = rng.permutation(members)
+            rows += order.tolist()
+            partners += np.roll(order, 1).tolist()
+    return np.asarray(rows, dtype=np.int64), np.asarray(partners, dtype=np.int64)
+
+
+def swapped_rows(evaluator, motions: list, repetitions: int) -> list[dict]:
+    """The rows sharing their texts, with their own motions and with motions of another placement."""
+    all_texts = [m.texts or [m.text] for m in motions]
+    shared, partner = placement_swap([tuple(t) for t in all_texts])
+    if len(shared) < MIN_MOTIONS:
+        return []
+    emb = evaluator.embed_motions(motions)
+    texts = [all_texts[i] for i in shared]
+    own = evaluate(evaluator.embed_texts, emb[shared], texts, repetitions=repetitions)
+    swapped = evaluate(evaluator.embed_texts, emb[partner], texts, repetitions=repetitions)
+    return [{"pairs": "real, ego_interaction rows sharing their texts", "motions": len(shared), **own},
+            {"pairs": "the same texts, motions of the same texts in other layouts", "motions": len(shared),
+             **swapped}]
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--dataset", required=True)
@@ -49,6 +86,8 @@ def main(argv: list[str] | None = None) -> int:
             continue
         report = score_real(evaluator, motions, repetitions=args.repetitions)
         rows.append({"pairs": f"real, {source}", "motions": len(motions), **report})
+        if source == "ego_interaction":
+            rows += swapped_rows(evaluator, motions, args.repetitions)
         if source == "all":
             emb = evaluator.embed_motions(motions)
             texts = [m.texts or [m.text] for m in motions]

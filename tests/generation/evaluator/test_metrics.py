@@ -80,3 +80,13 @@ def test_contrastive_loss_treats_identical_texts_as_positives():
     logits = motion @ text.T / 0.1
     expected = -(torch.log_softmax(logits, 1).diag().mean() + torch.log_softmax(logits.T, 1).diag().mean()) / 2
     assert contrastive_loss(motion, text, distinct, 0.1) == pytest.approx(float(expected), rel=1e-5)
+
+
+def test_placement_swap_gives_each_shared_text_another_rows_motion_of_the_same_text(load_benchmark):
+    swap = load_benchmark("evaluator_table").placement_swap
+    texts = [("sit",), ("kick",), ("sit",), ("carry",), ("sit",), ("kick",)]  # "carry" is alone
+    rows, partners = swap(texts, seed=3)
+    assert sorted(rows.tolist()) == [0, 1, 2, 4, 5]  # the lone text is left out
+    assert sorted(partners.tolist()) == sorted(rows.tolist())  # every motion is used once
+    for row, partner in zip(rows, partners):
+        assert partner != row and texts[partner] == texts[row]
