@@ -53,6 +53,11 @@ STEPS: tuple[Step, ...] = (
          ("--motions", "builtin", "--policy", TRACKER, "--out", "{out}/tracking", "--no-progress"),
          ("--motions", "builtin", "--clip", "stand", "--clip", "wave_right", "--policy", TRACKER,
           "--out", "{out}/tracking", "--no-progress")),
+    # Trains five trackers from scratch (about an hour on 2 cores at 1,200 iterations each).
+    Step("tracking_ablation", "tracking_ablation.py",
+         ("--out", "{out}/tracking_ablation", "--init-std", "0.3", "--shipped", "checkpoints/tracker_cpu/policy.pt"),
+         ("--out", "{out}/tracking_ablation", "--iterations", "2", "--num-envs", "8", "--variants", "ours", "wo_fc",
+          "--per-task", "1", "--heldout-per-task", "1", "--episodes", "1"), timeout_s=3 * 3600.0),
     Step("tokenizer", "tokenizer_table.py",
          ("--dataset", "{dataset}", "--tokenizer", "cpu=checkpoints/tokenizer_cpu", "--out", "{out}/tokenizer"),
          ("--dataset", "{dataset}", "--tokenizer", "cpu=checkpoints/tokenizer_cpu", "--max-clips", "4",

@@ -1,0 +1,69 @@
+"""benchmarks/tracking_ablation.py: every variant trains from scratch at one budget, runs resume, then one table."""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+
+def _fake_run(run, iteration):
+    run.mkdir(parents=True)
+    (run / "checkpoint.pt").write_bytes(b"")
+    (run / "policy.pt").write_bytes(b"")
+    (run / "history.json").write_text(json.dumps([{"iteration": i} for i in range(1, iteration + 1)]))
+
+
+def test_each_variant_trains_once_to_the_budget_and_all_are_scored_together(tmp_path, monkeypatch, load_benchmark):
+    ablation = load_benchmark("tracking_ablation")
+    calls = []
+    monkeypatch.setattr(ablation.subprocess, "call", lambda command: calls.append(command) or 0)
+    out = tmp_path / "abl"
+    _fake_run(out / "ours", 5)  # done
+    _fake_run(out / "wo_fc", 3)  # interrupted
+    (out / "wo_as").mkdir(parents=True)  # never started: its policy is missing after the (faked) training
+    code = ablation.main(["--out", str(out), "--iterations", "5", "--variants", "ours", "wo_fc", "wo_as",
+                          "--motions", "builtin", "--heldout", "builtin", "--init-std", "0.3", "--seed", "4"])
+    trains = [c for c in calls if "train" in c]
+    assert [c[c.index("--out-dir") + 1] for c in trains] == [str(out / "wo_fc"), str(out / "wo_as")]
+    assert trains[0][-1] == "--resume" and "--variant" not in trains[0]  # a run keeps its own settings
+    fresh = trains[1]
+    for flag, value in (("--variant", "wo_as"), ("--motions", "builtin"), ("--seed", "4"), ("--init-std", "0.3"),
+                        ("--iterations", "5")):
+        assert fresh[fresh.index(flag) + 1] == value
+    assert code == 2  # wo_as wrote no policy, so nothing is scored
+    assert not any("tracking_table.py" in " ".join(c) for c in calls)
+
+    calls.clear()
+    (out / "wo_fc" / "history.json").write_text(json.dumps([{"iteration": 5}]))
+    code = ablation.main(["--out", str(out), "--iterations", "5", "--variants", "ours", "wo_fc", "--no-train",
+                          "--heldout", "builtin", "--shipped", "ship.pt"])
+    assert code == 0 and len(calls) == 1
+    table = calls[0]
+    assert table[0] == sys.executable and table[1].endswith("tracking_table.py")
+    policies = [table[i + 1] for i, arg in enumerate(table) if arg == "--policy"]
+    assert policies == ["shipped CPU tracker=ship.pt", f"ours={out / 'ours' / 'policy.pt'}",
+                        f"w/o F.C.={out / 'wo_fc' / 'policy.pt'}"]
+    assert "--by-family" in table
+
+
+def test_the_task_sets_are_built_once_and_never_taken_half_written(tmp_path, monkeypatch, load_benchmark):
+    ablation = load_benchmark("tracking_ablation")
+    calls = []
+
+    def build(command):
+        calls.append(command)
+        folder = command[command.index("generation.data.heldout") + 1]
+        Path(folder).mkdir(parents=True, exist_ok=True)
+        return 1 if len(calls) == 1 else 0  # the first build fails part-way
+
+    monkeypatch.setattr(ablation.subprocess, "call", build)
+    target = tmp_path / "sets" / "motions_train"
+    try:
+        ablation.built_set(target, "train", 2, with_builtin=True)
+    except SystemExit as stop:
+        assert stop.code == 2
+    assert not target.exists()  # the failed build is not taken for a set
+    assert ablation.built_set(target, "train", 2, with_builtin=True) == str(target)
+    assert target.is_dir() and "--with-builtin" in calls[-1] and calls[-1][calls[-1].index("--split") + 1] == "train"
+    assert ablation.built_set(target, "train", 2, with_builtin=True) == str(target) and len(calls) == 2
