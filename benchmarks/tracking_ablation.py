@@ -29,7 +29,7 @@ from pathlib import Path
 
 VARIANTS = ("ours", "wo_curr", "wo_as", "wo_fc", "wo_interact")
 LABELS = {"ours": "ours", "wo_curr": "w/o Curr.", "wo_as": "w/o A.S.", "wo_fc": "w/o F.C.",
-          "wo_interact": "w/o Interact. (= general tracker)"}
+          "wo_interact": "w/o Interact. (the general tracker)"}
 
 
 def trained_iteration(run: Path) -> int:

@@ -45,6 +45,8 @@ def test_each_variant_trains_once_to_the_budget_and_all_are_scored_together(tmp_
     assert policies == ["shipped CPU tracker=ship.pt", f"ours={out / 'ours' / 'policy.pt'}",
                         f"w/o F.C.={out / 'wo_fc' / 'policy.pt'}"]
     assert "--by-family" in table
+    parse = load_benchmark("tracking_table").parse_policy
+    assert all(parse(f"{label}=x.pt") == (label, "x.pt") for label in ablation.LABELS.values())  # no "=" in a label
 
 
 def test_the_task_sets_are_built_once_and_never_taken_half_written(tmp_path, monkeypatch, load_benchmark):
