@@ -17,6 +17,7 @@ loaded ``evaluation.json``.
 from __future__ import annotations
 
 import json
+import math
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
@@ -83,10 +84,10 @@ def motion_source(motions: Motions) -> tuple[str, list[MotionClip] | None]:
 
 
 def evaluation_config(policy: Policy, motions: str = "builtin", render_size=(360, 480),
-                      reset_noise_scale: float = 0.0) -> TrackingEnvConfig:
+                      reset_noise_scale: float = 0.0, horizon_s: float | None = None) -> TrackingEnvConfig:
     variant = policy.variant if isinstance(policy, CheckpointPolicy) else "ours"
     base = TrackingEnvConfig(motions=motions, reset_noise=ResetNoiseConfig(scale=reset_noise_scale),
-                             episode_length_s=600.0, render_size=render_size)
+                             episode_length_s=600.0 if horizon_s is None else horizon_s, render_size=render_size)
     return ablation(variant, base)
 
 
@@ -106,7 +107,8 @@ def run_episode(env: G1InteractiveTrackingEnv, policy: Policy, clip: str, seed: 
         if terminated or truncated:
             break
     episode = info["motion_episode"]
-    length = env.core.bank.lengths[env.core.bank.names.index(clip)] - 1
+    # Completion is of what the episode could run: the clip, or the evaluation horizon when it is shorter.
+    length = min(env.core.bank.lengths[env.core.bank.names.index(clip)] - 1, env.core.max_episode_steps)
     end_reason, cause = episode_end(terminated, info["termination"])
     return {**{k: float(episode[k]) for k in METRIC_NAMES}, "success": bool(episode["success"]),
             "steps": int(episode["length"]), "completed": float(episode["length"] / max(length, 1)),
@@ -123,7 +125,7 @@ def training_settings(policy: Policy) -> dict | None:
 
 def evaluate(policy: Policy, motions: Motions = "builtin", clips: list[str] | None = None, seed: int = 0,
              video_dir: str | Path | None = None, episodes: int = 1, reset_noise_scale: float = 0.0,
-             progress: bool = False, desc: str | None = None) -> EvaluationResults:
+             progress: bool = False, desc: str | None = None, horizon_s: float | None = None) -> EvaluationResults:
     """Run ``policy`` over the clips; returns {"per_clip": {...}, "mean": {...}, ...} with ``.records``.
 
     ``motions``: ``"builtin"``, a motion file or folder, a :class:`MotionLibrary` or a list of
@@ -134,6 +136,10 @@ def evaluate(policy: Policy, motions: Motions = "builtin", clips: list[str] | No
     times the scale) and ``episodes`` seeds per clip are run; per-clip values are then means over
     the episodes, ``success`` is the share of episodes without a failure and ``terminations`` holds
     each episode's ``termination_cause``. ``progress``: a bar of the episodes on stderr.
+
+    ``horizon_s`` ends every episode after that many seconds (default: at the clip's end), so that
+    policies that fall at different times are compared over the same stretch of each clip; ``completed``
+    is then the share of that stretch.
     """
     from tqdm import tqdm
 
@@ -141,8 +147,11 @@ def evaluate(policy: Policy, motions: Motions = "builtin", clips: list[str] | No
         raise ValueError(f"episodes must be >= 1, got {episodes}")
     if episodes > 1 and reset_noise_scale == 0.0:
         raise ValueError("without reset noise every episode of a clip is the same; set reset_noise_scale > 0")
+    if horizon_s is not None and not (math.isfinite(horizon_s) and horizon_s > 0):
+        raise ValueError(f"horizon_s must be a positive number of seconds, got {horizon_s}")
     label, given = motion_source(motions)
-    config = evaluation_config(policy, label if given is None else "builtin", reset_noise_scale=reset_noise_scale)
+    config = evaluation_config(policy, label if given is None else "builtin", reset_noise_scale=reset_noise_scale,
+                               horizon_s=horizon_s)
     env = G1InteractiveTrackingEnv(config, motions=given)
     renderer = EpisodeRenderer(env) if video_dir else None
     names = clips or list(env.clip_names)
@@ -175,7 +184,8 @@ def evaluate(policy: Policy, motions: Motions = "builtin", clips: list[str] | No
     mean["success_rate"] = float(np.mean([c["success"] for c in per_clip.values()]))
     mean["completed"] = float(np.mean([c["completed"] for c in per_clip.values()]))
     return EvaluationResults(policy=policy.name, training=training_settings(policy), motions=label, seed=seed,
-                             episodes=episodes, reset_noise_scale=reset_noise_scale, per_clip=per_clip, mean=mean)
+                             episodes=episodes, reset_noise_scale=reset_noise_scale, horizon_s=horizon_s,
+                             per_clip=per_clip, mean=mean)
 
 
 def write_video(path: Path, frames: list[np.ndarray], fps: int) -> None:

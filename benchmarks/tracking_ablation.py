@@ -80,6 +80,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--shipped", help="also score this policy (the shipped tracker) as a reference row")
     parser.add_argument("--episodes", type=int, default=3)
     parser.add_argument("--reset-noise-scale", type=float, default=0.3)
+    parser.add_argument("--horizon-s", type=float, help="score only the first seconds of each clip (tracking_table)")
+    parser.add_argument("--table", default="table", help="folder under --out for the table")
     parser.add_argument("--no-train", action="store_true", help="score the runs in --out as they are")
     args = parser.parse_args(argv)
     if min(args.iterations, args.num_envs, args.episodes, args.per_task, args.heldout_per_task) < 1:
@@ -99,9 +101,11 @@ def main(argv: list[str] | None = None) -> int:
     if missing:
         print(f"tracking_ablation: no policy.pt for {', '.join(missing)} in {args.out}", file=sys.stderr)
         return 2
-    table_args = [sys.executable, str(Path(__file__).with_name("tracking_table.py")), "--motions", args.heldout, "--episodes", str(args.episodes),
-                  "--reset-noise-scale", str(args.reset_noise_scale), "--by-family", "--no-progress",
-                  "--out", str(args.out / "table")]
+    table_args = [sys.executable, str(Path(__file__).with_name("tracking_table.py")), "--motions", args.heldout,
+                  "--episodes", str(args.episodes), "--reset-noise-scale", str(args.reset_noise_scale),
+                  "--by-family", "--no-progress", "--out", str(args.out / args.table)]
+    if args.horizon_s is not None:
+        table_args += ["--horizon-s", str(args.horizon_s)]
     if args.shipped:
         table_args += ["--policy", f"shipped CPU tracker={args.shipped}"]
     for variant in args.variants:

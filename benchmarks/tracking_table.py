@@ -10,6 +10,10 @@ time completed. Without them a policy that falls sooner could look better.
         --policy ours=checkpoints/tracker_cpu/policy.pt [--policy wo_fc=runs/wo_fc/policy.pt] \\
         [--out outputs/tracking_table] [--no-progress] [--by-family]
 
+``--horizon-s T`` scores only the first T seconds of every clip. The metrics are means over the time
+before a fall, and a world-frame error grows with time, so a policy that stays up longer looks
+worse over whole clips; over one short horizon that most episodes survive, the rows compare alike.
+
 ``--by-family`` splits each motion set into its task families (clip names without their ``_N``
 index: ``sit_0`` .. ``sit_3`` are ``sit``), one block of rows each, as issue 17's per-family targets ask.
 
@@ -86,7 +90,8 @@ def settings(results: dict[str, dict[str, dict]]) -> str:
     first = next(iter(next(iter(results.values())).values()))
     episodes = first.get("episodes", 1)
     parts = [f"Settings: {episodes} episode{'s' if episodes > 1 else ''} per clip, reset noise "
-             f"x{first.get('reset_noise_scale', 0.0):g}, seed {first['seed']}"]
+             f"x{first.get('reset_noise_scale', 0.0):g}, seed {first['seed']}"
+             + (f", the first {first['horizon_s']:g} s of each clip" if first.get("horizon_s") else "")]
     for label, result in next(iter(results.values())).items():
         trained = result.get("training")
         if trained:
@@ -106,11 +111,13 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", type=Path, help="folder for tracking_table.md and tracking_table.json")
     parser.add_argument("--no-progress", action="store_true", help="no progress bars (on stderr)")
     parser.add_argument("--by-family", action="store_true", help="one block of rows per task family of each set")
+    parser.add_argument("--horizon-s", type=float, help="end every episode after this many seconds (default: at the "
+                        "clip's end), to compare policies that fall at different times over the same stretch")
     args = parser.parse_args(argv)
     policies = {BASELINE: FeedforwardPolicy(), **{label: load_policy(path) for label, path in args.policy}}
     results = {data: {label: evaluate(policy, motions=data, clips=args.clip, episodes=args.episodes,
                                       reset_noise_scale=args.reset_noise_scale, progress=not args.no_progress,
-                                      desc=f"{data}: {label}")
+                                      desc=f"{data}: {label}", horizon_s=args.horizon_s)
                       for label, policy in policies.items()}
                for data in args.motions or ["builtin"]}
     if args.by_family:
