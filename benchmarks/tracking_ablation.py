@@ -106,6 +106,8 @@ def main(argv: list[str] | None = None) -> int:
                   "--by-family", "--no-progress", "--out", str(args.out / args.table)]
     if args.horizon_s is not None:
         table_args += ["--horizon-s", str(args.horizon_s)]
+    if "ours" in args.variants:
+        table_args += ["--versus", "ours"]
     if args.shipped:
         table_args += ["--policy", f"shipped CPU tracker={args.shipped}"]
     for variant in args.variants:

@@ -14,7 +14,10 @@ time completed. Without them a policy that falls sooner could look better.
 before a fall, and a world-frame error grows with time, so a policy that stays up longer looks
 worse over whole clips; over one short horizon that most episodes survive, the rows compare alike.
 
-``--by-family`` splits each motion set into its task families (clip names without their ``_N``
+``--versus LABEL`` adds a second table: every other policy's metrics less LABEL's, clip by clip, with a
+95 % interval over the clips (not over training seeds).
+
+``--by-family`` adds, after each motion set's rows, its task families (clip names without their ``_N``
 index: ``sit_0`` .. ``sit_3`` are ``sit``), one block of rows each, as issue 17's per-family targets ask.
 
 Below the table, a settings line: the evaluation's episodes and reset noise, and for each policy its
@@ -85,6 +88,28 @@ def table(results: dict[str, dict[str, dict]]) -> str:
     return "\n".join(lines) + "\n"
 
 
+def versus(results: dict[str, dict[str, dict]], reference: str) -> str:
+    """Markdown: each policy's metrics less ``reference``'s, clip by clip, as mean ± 95 % interval over the
+    clips of each motion set (1.96 standard errors of the paired differences). The interval is over clips
+    and their episodes, not over training seeds."""
+    head = ["Data", f"Method − {reference}", *(m.upper() for m in METRIC_NAMES), "clips"]
+    lines = ["| " + " | ".join(head) + " |", "|---|---|" + "---:|" * (len(head) - 2)]
+    for data, by_policy in results.items():
+        if reference not in by_policy:
+            raise ValueError(f"--versus {reference!r} is not one of the policies: {sorted(by_policy)}")
+        base = by_policy[reference]["per_clip"]
+        for label, result in by_policy.items():
+            if label == reference:
+                continue
+            cells = [data, label]
+            for metric in METRIC_NAMES:
+                diff = np.array([clip[metric] - base[name][metric] for name, clip in result["per_clip"].items()])
+                half = 1.96 * diff.std(ddof=1) / np.sqrt(len(diff)) if len(diff) > 1 else float("nan")
+                cells.append(f"{diff.mean():+.4f} ± {half:.4f}")
+            lines.append("| " + " | ".join([*cells, str(len(base))]) + " |")
+    return "\n".join(lines) + "\n"
+
+
 def settings(results: dict[str, dict[str, dict]]) -> str:
     """One line: how the policies were evaluated and what each was trained with."""
     first = next(iter(next(iter(results.values())).values()))
@@ -110,19 +135,22 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--reset-noise-scale", type=float, default=0.0)
     parser.add_argument("--out", type=Path, help="folder for tracking_table.md and tracking_table.json")
     parser.add_argument("--no-progress", action="store_true", help="no progress bars (on stderr)")
-    parser.add_argument("--by-family", action="store_true", help="one block of rows per task family of each set")
+    parser.add_argument("--by-family", action="store_true", help="also one block of rows per task family of each set")
+    parser.add_argument("--versus", metavar="LABEL", help="also the paired per-clip differences from this policy")
     parser.add_argument("--horizon-s", type=float, help="end every episode after this many seconds (default: at the "
                         "clip's end), to compare policies that fall at different times over the same stretch")
     args = parser.parse_args(argv)
+    if args.versus is not None and args.versus not in (BASELINE, *(label for label, _ in args.policy)):
+        parser.error(f"--versus {args.versus!r} is not a --policy label (or {BASELINE!r})")
     policies = {BASELINE: FeedforwardPolicy(), **{label: load_policy(path) for label, path in args.policy}}
     results = {data: {label: evaluate(policy, motions=data, clips=args.clip, episodes=args.episodes,
                                       reset_noise_scale=args.reset_noise_scale, progress=not args.no_progress,
                                       desc=f"{data}: {label}", horizon_s=args.horizon_s)
                       for label, policy in policies.items()}
                for data in args.motions or ["builtin"]}
-    if args.by_family:
-        results = by_family(results)
-    text = table(results) + "\n" + settings(results)
+    if args.by_family:  # each whole set first, then its families
+        results = {**results, **by_family(results)}
+    text = table(results) + "\n" + (versus(results, args.versus) + "\n" if args.versus else "") + settings(results)
     print(text)
     if args.out:
         atomic_write_text(args.out / "tracking_table.md", text)

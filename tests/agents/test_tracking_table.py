@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 
+import numpy as np
 import pytest
 
 from agents.torchrl.models import ModelConfig
@@ -59,3 +60,21 @@ def test_by_family_splits_a_set_into_its_task_families(load_benchmark):
     rows = tt.table(split).splitlines()
     assert "| heldout: sit | ours | 0.1500 |" in rows[3] and rows[3].endswith("| 3/4 | 0.75 |")
     assert tt.family("turn_in_place_12") == "turn_in_place" and tt.family("squat") == "squat"
+
+
+def test_versus_gives_the_paired_per_clip_differences_with_their_interval(load_benchmark):
+    tt = load_benchmark("tracking_table")
+
+    def clips(*mpjpe):
+        return {f"c_{i}": {m: v for m in tt.METRIC_NAMES} for i, v in enumerate(mpjpe)}
+
+    results = {"held": {"ours": {"per_clip": clips(0.10, 0.20, 0.30)}, "other": {"per_clip": clips(0.15, 0.21, 0.37)}}}
+    row = tt.versus(results, "ours").splitlines()[2]
+    diff = np.array([0.05, 0.01, 0.07])  # by hand: other - ours, clip by clip
+    half = 1.96 * diff.std(ddof=1) / np.sqrt(3)
+    assert row.startswith("| held | other | ") and row.endswith(" | 3 |")
+    assert f"+{diff.mean():.4f} ± {half:.4f}" in row
+    with pytest.raises(ValueError, match="not one of the policies"):
+        tt.versus(results, "missing")
+    with pytest.raises(SystemExit):
+        tt.main(["--versus", "nobody", "--policy", "a=b.pt"])
