@@ -56,8 +56,9 @@ def test_json_and_markdown_keep_their_format(results, tmp_path):
     json_path, md_path = write_results(results, tmp_path)
     loaded = json.loads(json_path.read_text())
     assert loaded == dict(results)
-    assert list(loaded) == ["policy", "training", "motions", "seed", "episodes", "reset_noise_scale", "per_clip",
-                            "mean"]
+    assert list(loaded) == ["policy", "training", "motions", "seed", "episodes", "reset_noise_scale", "horizon_s",
+                            "per_clip", "mean"]
+    assert loaded["horizon_s"] is None  # whole clips unless a horizon is asked for
     assert to_records(loaded) == results.records  # a saved evaluation.json gives the same rows
     assert md_path.read_text() == to_markdown(results) and "| turn |" in md_path.read_text()
 
