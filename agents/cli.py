@@ -24,6 +24,7 @@ from pathlib import Path
 
 from agents.shipped import default_policy_spec
 from zerowbc_envs import cli as env_cli
+from zerowbc_envs.tasks.tracking.config import VARIANTS
 
 logger = logging.getLogger(__name__)
 
@@ -178,7 +179,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     train = commands.add_parser("train", help="train the asymmetric PPO tracker (TorchRL); checkpoints and resumes")
     train.add_argument("--out-dir", dest="out_dir", help="run folder (checkpoint.pt, history.json, tensorboard/)")
-    train.add_argument("--variant", choices=["ours", "wo_curr", "wo_as", "wo_fc", "wo_interact", "general"])
+    train.add_argument("--variant", choices=VARIANTS)
     train.add_argument("--motions", help="'builtin', a motion file or a folder")
     train.add_argument("--strict", dest="strict_motions", action="store_true", default=None,
                        help="fail on any unreadable motion file of --motions (default: list them and go on)")

@@ -27,14 +27,17 @@ import subprocess
 import sys
 from pathlib import Path
 
-VARIANTS = ("ours", "wo_curr", "wo_as", "wo_fc", "wo_interact")
+from agents.torchrl.train import CHECKPOINT_NAME, HISTORY_NAME, POLICY_NAME
+from zerowbc_envs.tasks.tracking.config import VARIANTS as ALL_VARIANTS
+
+VARIANTS = tuple(v for v in ALL_VARIANTS if v != "general")  # general is wo_interact's configuration
 LABELS = {"ours": "ours", "wo_curr": "w/o Curr.", "wo_as": "w/o A.S.", "wo_fc": "w/o F.C.",
           "wo_interact": "w/o Interact. (the general tracker)"}
 
 
 def trained_iteration(run: Path) -> int:
     """The iteration of the run's last written policy, 0 when it has none."""
-    history = run / "history.json"
+    history = run / HISTORY_NAME
     if not history.exists():
         return 0
     records = json.loads(history.read_text())
@@ -56,7 +59,7 @@ def built_set(folder: Path, split: str, per_task: int, with_builtin: bool) -> st
 
 def train_command(variant: str, run: Path, args: argparse.Namespace) -> list[str]:
     command = [sys.executable, "-m", "agents.cli", "train", "--out-dir", str(run), "--iterations", str(args.iterations)]
-    if (run / "checkpoint.pt").exists():
+    if (run / CHECKPOINT_NAME).exists():
         return command + ["--resume"]
     command += ["--variant", variant, "--motions", args.motions, "--seed", str(args.seed),
                 "--num-envs", str(args.num_envs), "--force"]
@@ -97,9 +100,9 @@ def main(argv: list[str] | None = None) -> int:
             if subprocess.call(train_command(variant, run, args)) != 0:
                 print(f"tracking_ablation: training {variant} failed; its run is left in {run}", file=sys.stderr)
                 return 2
-    missing = [v for v in args.variants if not (args.out / v / "policy.pt").exists()]
+    missing = [v for v in args.variants if not (args.out / v / POLICY_NAME).exists()]
     if missing:
-        print(f"tracking_ablation: no policy.pt for {', '.join(missing)} in {args.out}", file=sys.stderr)
+        print(f"tracking_ablation: no {POLICY_NAME} for {', '.join(missing)} in {args.out}", file=sys.stderr)
         return 2
     table_args = [sys.executable, str(Path(__file__).with_name("tracking_table.py")), "--motions", args.heldout,
                   "--episodes", str(args.episodes), "--reset-noise-scale", str(args.reset_noise_scale),
@@ -111,7 +114,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.shipped:
         table_args += ["--policy", f"shipped CPU tracker={args.shipped}"]
     for variant in args.variants:
-        table_args += ["--policy", f"{LABELS[variant]}={args.out / variant / 'policy.pt'}"]
+        table_args += ["--policy", f"{LABELS[variant]}={args.out / variant / POLICY_NAME}"]
     return subprocess.call(table_args)
 
 

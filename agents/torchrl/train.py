@@ -38,6 +38,7 @@ from agents.torchrl.tracking_env import TrackingTorchEnv
 from zerowbc_envs.curriculum.sampler import CurriculumConfig, CurriculumSampler
 from zerowbc_envs.tasks.tracking.config import (
     MAX_RESET_NOISE_SCALE,
+    VARIANTS,
     TrackingEnvConfig,
     ablation,
 )
@@ -133,9 +134,8 @@ class TrainConfig:
     model: ModelConfig = field(default_factory=ModelConfig)
 
     def __post_init__(self) -> None:
-        variants = ("ours", "wo_curr", "wo_as", "wo_fc", "wo_interact", "general")
-        if self.variant not in variants:
-            raise ValueError(f"variant must be one of {variants}, got {self.variant!r}")
+        if self.variant not in VARIANTS:
+            raise ValueError(f"variant must be one of {VARIANTS}, got {self.variant!r}")
         for name in ("num_envs", "steps_per_env", "iterations", "epochs", "minibatches", "checkpoint_every"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:

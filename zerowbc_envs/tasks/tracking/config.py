@@ -378,6 +378,10 @@ class TrackingEnvConfig:
         return int(round(self.episode_length_s / self.control_dt))
 
 
+# The paper's variants; 'general' and 'wo_interact' are one configuration (DESIGN.md).
+VARIANTS: tuple[str, ...] = ("ours", "wo_curr", "wo_as", "wo_fc", "wo_interact", "general")
+
+
 def ablation(name: str, base: TrackingEnvConfig | None = None) -> TrackingEnvConfig:
     """The paper's variants: 'ours', 'wo_curr', 'wo_fc', 'wo_interact', 'general' (SONIC-style baseline).
 
@@ -397,4 +401,4 @@ def ablation(name: str, base: TrackingEnvConfig | None = None) -> TrackingEnvCon
             command=dataclasses.replace(command, include_interaction=False),
             rewards=dataclasses.replace(base.rewards, terms=GENERAL_TERMS),
         )
-    raise ValueError(f"unknown ablation {name!r}; choose ours, wo_curr, wo_as, wo_fc, wo_interact, general")
+    raise ValueError(f"unknown ablation {name!r}; choose one of {', '.join(VARIANTS)}")
