@@ -53,13 +53,12 @@ def placement_swap(texts: list, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
     return np.asarray(rows, dtype=np.int64), np.asarray(partners, dtype=np.int64)
 
 
-def swapped_rows(evaluator, motions: list, repetitions: int) -> list[dict]:
+def swapped_rows(evaluator, motions: list, emb: np.ndarray, repetitions: int) -> list[dict]:
     """The rows sharing their texts, with their own motions and with motions of another placement."""
     all_texts = [m.texts or [m.text] for m in motions]
     shared, partner = placement_swap([tuple(t) for t in all_texts])
     if len(shared) < MIN_MOTIONS:
         return []
-    emb = evaluator.embed_motions(motions)
     texts = [all_texts[i] for i in shared]
     own = evaluate(evaluator.embed_texts, emb[shared], texts, repetitions=repetitions)
     swapped = evaluate(evaluator.embed_texts, emb[partner], texts, repetitions=repetitions)
@@ -84,12 +83,12 @@ def main(argv: list[str] | None = None) -> int:
         if len(motions) < MIN_MOTIONS:  # a small dataset: the row stays, its scores do not exist
             rows.append({"pairs": f"real, {source} (under {MIN_MOTIONS} motions: not scored)", "motions": len(motions)})
             continue
-        report = score_real(evaluator, motions, repetitions=args.repetitions)
+        emb = evaluator.embed_motions(motions)
+        report = score_real(evaluator, motions, repetitions=args.repetitions, emb=emb)
         rows.append({"pairs": f"real, {source}", "motions": len(motions), **report})
         if source == "ego_interaction":
-            rows += swapped_rows(evaluator, motions, args.repetitions)
+            rows += swapped_rows(evaluator, motions, emb, args.repetitions)
         if source == "all":
-            emb = evaluator.embed_motions(motions)
             texts = [m.texts or [m.text] for m in motions]
             shuffled = np.random.default_rng(0).permutation(len(motions))
             chance = evaluate(evaluator.embed_texts, emb[shuffled], texts, repetitions=args.repetitions)

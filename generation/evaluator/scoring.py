@@ -18,11 +18,12 @@ def _texts(motions: list[SMPLMotion]) -> list[list[str]]:
     return [m.texts or [m.text] for m in motions]
 
 
-def score_real(evaluator, motions: list[SMPLMotion], repetitions: int = REPETITIONS, seed: int = 0
-               ) -> dict[str, Interval]:
+def score_real(evaluator, motions: list[SMPLMotion], repetitions: int = REPETITIONS, seed: int = 0,
+               emb: np.ndarray | None = None) -> dict[str, Interval]:
+    """``emb``: the motions' embeddings when the caller has them already."""
     if len(motions) < 64:
         raise ValueError(f"scoring needs at least 64 motions (two halves of 32), got {len(motions)}")
-    emb = evaluator.embed_motions(motions)
+    emb = evaluator.embed_motions(motions) if emb is None else emb
     report = evaluate(evaluator.embed_texts, emb, _texts(motions), repetitions=repetitions, seed=seed)
     rng = np.random.default_rng(seed + 1)
     halves = []
