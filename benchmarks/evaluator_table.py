@@ -9,7 +9,9 @@ Two more rows ask how much the scores see *where* a motion goes. The rows of ego
 texts (instruction and paraphrases, word for word) another row shares are scored twice: with their
 own motions, and with the motions cycled within each group of one text, so that every text meets a
 real motion of its own words in another room layout. The gap between the two rows bounds what
-R-Precision and MM-Dist can reward a generator for reading the placement from the image.
+R-Precision and MM-Dist can reward a generator for reading the placement from the image. An
+evaluator trained on placement texts (``zerowbc evaluator train --texts placement``) is scored
+against those texts: the same instruction then comes with a different placement in each layout.
 
     python benchmarks/evaluator_table.py --dataset outputs/egosynth_v1 \\
         [--evaluator checkpoints/evaluator_cpu] [--out outputs/evaluator_table]
@@ -26,7 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
-from generation.data.reader import read_motions
+from generation.data.reader import read_motions, read_split, row_texts
 from generation.evaluator.metrics import evaluate
 from generation.evaluator.model import MotionTextEvaluator
 from generation.evaluator.scoring import score_real
@@ -53,10 +55,11 @@ def placement_swap(texts: list, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
     return np.asarray(rows, dtype=np.int64), np.asarray(partners, dtype=np.int64)
 
 
-def swapped_rows(evaluator, motions: list, emb: np.ndarray, repetitions: int) -> list[dict]:
-    """The rows sharing their texts, with their own motions and with motions of another placement."""
+def swapped_rows(evaluator, motions: list, emb: np.ndarray, repetitions: int, instructions: list) -> list[dict]:
+    """The rows sharing their ``instructions`` (each row's paraphrases), with their own motions and with
+    motions of another placement; each scored against its own texts (placement-aware ones included)."""
     all_texts = [m.texts or [m.text] for m in motions]
-    shared, partner = placement_swap([tuple(t) for t in all_texts])
+    shared, partner = placement_swap([tuple(t) for t in instructions])
     if len(shared) < MIN_MOTIONS:
         return []
     texts = [all_texts[i] for i in shared]
@@ -79,7 +82,8 @@ def main(argv: list[str] | None = None) -> int:
     evaluator = MotionTextEvaluator.from_pretrained(args.evaluator)
     rows = []
     for source in (*SOURCES, "all"):
-        motions = read_motions(args.dataset, args.split, sources=None if source == "all" else [source])
+        sources = None if source == "all" else [source]
+        motions = read_motions(args.dataset, args.split, sources=sources, texts=evaluator.config.texts)
         if len(motions) < MIN_MOTIONS:  # a small dataset: the row stays, its scores do not exist
             rows.append({"pairs": f"real, {source} (under {MIN_MOTIONS} motions: not scored)", "motions": len(motions)})
             continue
@@ -87,7 +91,8 @@ def main(argv: list[str] | None = None) -> int:
         report = score_real(evaluator, motions, repetitions=args.repetitions, emb=emb)
         rows.append({"pairs": f"real, {source}", "motions": len(motions), **report})
         if source == "ego_interaction":
-            rows += swapped_rows(evaluator, motions, emb, args.repetitions)
+            plain = read_split(args.dataset, args.split, columns=["instruction", "paraphrases"], sources=sources)
+            rows += swapped_rows(evaluator, motions, emb, args.repetitions, [row_texts(r) for r in plain])
         if source == "all":
             texts = [m.texts or [m.text] for m in motions]
             shuffled = np.random.default_rng(0).permutation(len(motions))
@@ -99,7 +104,8 @@ def main(argv: list[str] | None = None) -> int:
     for row in rows:
         lines.append("| " + " | ".join([row["pairs"], str(row["motions"]),
                                          *(str(row[c]) if c in row else "—" for c in COLUMNS)]) + " |")
-    text = (f"Evaluator {args.evaluator} on the {args.split} split of {args.dataset}, mean ± 95 % interval over "
+    text = (f"Evaluator {args.evaluator} ({evaluator.config.texts} texts) on the {args.split} split of "
+            f"{args.dataset}, mean ± 95 % interval over "
             f"{args.repetitions} repetitions\n\n" + "\n".join(lines) + "\n")
     print(text)
     out = io.StringIO()

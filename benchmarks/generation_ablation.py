@@ -218,7 +218,8 @@ def main(argv: list[str] | None = None) -> int:
     evaluator = MotionTextEvaluator.from_pretrained(args.evaluator)
     rows_of = {s: test_rows(args.dataset, s, args.per_set) for s in ("ego_general", "ego_interaction")}
     scored: dict[tuple[str, str], dict] = {}
-    text = [f"Generation ablations on {args.dataset} (test splits, {args.decoding}), scored by {args.evaluator}; "
+    text = [f"Generation ablations on {args.dataset} (test splits, {args.decoding}), scored by {args.evaluator} "
+            f"({evaluator.config.texts} texts); "
             f"mean ± 95 % interval over {args.repetitions} repetitions. Budget (one thread per run): stage 1 "
             f"{args.stage1_steps:,} steps, stage 2 {args.stage2_epochs} epochs of ego-interaction, batch {BATCH}, "
             f"seed {args.seed}; the image models share one stage-0 grounding run "

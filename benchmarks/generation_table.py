@@ -3,7 +3,9 @@
 For each generator row and each test set (ego-interaction, ego-general), generate one motion per test
 sample (``--decoding greedy``, the default, or ``sample``: multinomial, seeded per batch, as T2M-GPT and
 MotionGPT decode) from the inputs the row names, and report FID against the real test motions,
-R@3 and MM-Dist of the generated motions against the sample's texts, and the real motions' own row
+R@3 and MM-Dist of the generated motions against the sample's texts (the texts the evaluator was trained
+on: the paraphrases, or for one trained with ``zerowbc evaluator train --texts placement`` each followed by
+where the prop and goal are, which only the image shows), and the real motions' own row
 for reference; mean ± 95 % interval over 20 repetitions (new batches and paraphrases; greedy motions
 are fixed). ``goal_m`` is the mean distance from where the motion's pelvis ends to the task's target
 (the scene's ``layout.target``, in the start frame: the seat, the point past the obstacle, where the
@@ -37,7 +39,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from generation.data.reader import read_split, row_motion
+from generation.data.reader import read_split, row_motion, row_texts
 from generation.evaluator.model import MotionTextEvaluator
 from generation.evaluator.scoring import score_generated, score_real
 from generation.smpl.motion import forward_kinematics
@@ -92,7 +94,7 @@ def test_rows(dataset: str, test_set: str, per_set: int) -> list[dict]:
 
 def real_row(evaluator, rows, test_set: str, repetitions: int) -> dict:
     """The real test motions' own scores (FID between two halves), the table's reference row."""
-    real = [row_motion(r) for r in rows]
+    real = [row_motion(r, evaluator.config.texts) for r in rows]
     reference = score_real(evaluator, real, repetitions)
     reference["fid"] = reference.pop("fid_halves")
     return {"test set": test_set, "method": "real motions (FID: between halves)", "samples": len(rows),
@@ -104,7 +106,7 @@ def generated_row(evaluator, generator, rows, test_set: str, label: str, inputs:
     """One generator's scores on ``rows``, from ``inputs`` (None: the modality it was trained on)."""
     inputs = inputs or generator.settings.modality
     real = [row_motion(r) for r in rows]
-    texts = [r["paraphrases"] or [r["instruction"]] for r in rows]
+    texts = [row_texts(r, evaluator.config.texts) for r in rows]
     motions, seconds, ended = generate(generator, rows, inputs, decoding)
     report = score_generated(evaluator, motions, texts, real, repetitions=repetitions)
     return {"test set": test_set, "method": f"{label} ({inputs})", "samples": len(rows), "s_per_sample": seconds,
@@ -158,7 +160,8 @@ def main(argv: list[str] | None = None) -> int:
         for label, folder, inputs in args.generator:
             results.append(generated_row(evaluator, generators[folder], rows, test_set, label, inputs,
                                          args.repetitions, args.decoding))
-    text = (f"Generated from the test splits' first images and instructions ({args.decoding}), scored by {args.evaluator}; "
+    text = (f"Generated from the test splits' first images and instructions ({args.decoding}), scored by {args.evaluator} "
+            f"({evaluator.config.texts} texts); "
             f"mean ± 95 % interval over {args.repetitions} repetitions\n\n" + markdown(results) + "\n")
     print(text)
     atomic_write_text(Path(args.out) / "generation.csv", csv_text(results))

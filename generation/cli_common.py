@@ -45,11 +45,11 @@ def train_config(args: argparse.Namespace, overrides: dict[str, Any], *, saved: 
     return config
 
 
-def load_motions(dataset: str, split: str, sources: Sequence[str] | None = None):
+def load_motions(dataset: str, split: str, sources: Sequence[str] | None = None, texts: str = "instruction"):
     from generation.data.reader import DatasetError, read_motions
 
     try:
-        return read_motions(dataset, split, sources=sources)
+        return read_motions(dataset, split, sources=sources, texts=texts)
     except DatasetError as error:
         raise env_cli.CLIError(str(error)) from error
 

@@ -3,6 +3,8 @@
 Every task has several phrasings; :func:`paraphrases` lists all of them for a scene and
 :func:`instruction` draws one. Relative directions and distances are read from the start view
 (as the egocentric camera sees the scene), distances rounded to half metres.
+:func:`placement_phrase` says in the same words where the prop and the goal are, for the
+placement-aware evaluator's texts (an instruction rarely says it; the image always shows it).
 """
 
 from __future__ import annotations
@@ -154,3 +156,38 @@ def instruction(scene: Scene, rng: np.random.Generator) -> str:
     """One phrasing of the scene's instruction, drawn with ``rng``."""
     options = paraphrases(scene)
     return options[int(rng.integers(len(options)))]
+
+
+def _place(scene: Scene, xy) -> str:
+    distance, bearing = _relative(scene, xy)
+    return f"{distance_phrase(distance)} away {direction_phrase(bearing)}"
+
+
+def _obstacle_side(scene: Scene) -> str:
+    """Which hand the obstacle is on while passing it: the walker detours to the far side of the straight
+    line (generation.data.procedural's avoid). '' within 5 cm of the line, where it picks a side at random."""
+    line = scene.target_xy - scene.start.xy
+    offset = scene.object_pose.xy - scene.start.xy
+    lateral = float(line[0] * offset[1] - line[1] * offset[0]) / float(np.linalg.norm(line))
+    if abs(lateral) <= 0.05:
+        return ""
+    return "left" if lateral > 0 else "right"
+
+
+def placement_phrase(scene: Scene) -> str:
+    """Where the task's prop and goal are, from the start view: "the sofa is 2.5 metres away slightly to
+    your left". '' for tasks without a place (standing, arm motions, turns)."""
+    parts = []
+    if scene.object_pose is not None:
+        noun = OBJECT_NOUNS[scene.object_kind][0]
+        parts.append(f"the {noun} is {_place(scene, scene.object_pose.xy)}")
+    if scene.task == "avoid_obstacle":
+        side = _obstacle_side(scene)
+        if side:
+            parts.append(f"keep it on your {side}")
+        parts.append(f"stop {_place(scene, scene.target_xy)}")
+    elif scene.task == "carry_box":
+        parts.append(f"put it down {_place(scene, scene.target_xy)}")
+    elif scene.task == "navigate" and scene.object_pose is None:
+        parts.append(f"the goal is {_place(scene, scene.target_xy)}")
+    return ", ".join(parts)

@@ -10,6 +10,7 @@ and a rebuilt folder would otherwise read as the old build.
 
 from __future__ import annotations
 
+import json
 import os
 import tempfile
 from collections.abc import Sequence
@@ -17,10 +18,15 @@ from pathlib import Path
 
 import numpy as np
 
+from generation.data.instructions import placement_phrase
+from generation.data.scene_props import scene_from_dict
 from generation.smpl.motion import SMPLMotion
 
 SPLITS = ("train", "test", "zero_shot")
 SOURCES = ("ego_interaction", "ego_general", "text_only")
+# What a motion's texts are: its instruction's paraphrases, or each of them followed by where the
+# prop and goal are (generation.data.instructions.placement_phrase), for a placement-aware evaluator.
+TEXT_MODES = ("instruction", "placement")
 
 
 class DatasetError(ValueError):
@@ -75,20 +81,47 @@ def read_split(dataset_dir: str | os.PathLike, split: str, columns: Sequence[str
     return table
 
 
-def row_motion(row: dict) -> SMPLMotion:
-    """The SMPLMotion (Z-up, start frame) of one dataset row (needs ``pose``, ``trans``, ``fps``)."""
-    paraphrases = row.get("paraphrases")
+def _placed(options: list[str], row: dict) -> list[str]:
+    if "scene" not in row:
+        raise DatasetError("placement texts need the dataset's scene column")
+    phrase = placement_phrase(scene_from_dict(json.loads(row["scene"])["layout"])) if row["scene"] else ""
+    return [f"{t}; {phrase}" for t in options] if phrase else options
+
+
+def _check_mode(texts: str) -> None:
+    if texts not in TEXT_MODES:
+        raise DatasetError(f"unknown texts {texts!r}; choose from {list(TEXT_MODES)}")
+
+
+def row_texts(row: dict, texts: str = "instruction") -> list[str]:
+    """A row's texts in one of :data:`TEXT_MODES`: its paraphrases (its instruction when it has none), each
+    followed by where its prop and goal are for ``placement`` (which needs the ``scene`` column). A row
+    without a place to describe keeps them as they are."""
+    _check_mode(texts)
+    options = [str(t) for t in (row.get("paraphrases") or [row.get("instruction") or ""])]
+    return _placed(options, row) if texts == "placement" else options
+
+
+def row_motion(row: dict, texts: str = "instruction") -> SMPLMotion:
+    """The SMPLMotion (Z-up, start frame) of one dataset row (needs ``pose``, ``trans``, ``fps``); its
+    ``text`` and ``texts`` are the instruction and paraphrases in mode ``texts`` (:func:`row_texts`)."""
+    _check_mode(texts)
+    text = [str(row.get("instruction") or "")]
+    options = [str(t) for t in row.get("paraphrases") or []]
+    if texts == "placement":
+        text, options = _placed(text, row), _placed(options, row)
     return SMPLMotion(fps=float(row["fps"]), pose=np.asarray(row["pose"], np.float64),
-                      trans=np.asarray(row["trans"], np.float64), text=str(row.get("instruction") or ""),
-                      texts=[] if paraphrases is None else [str(t) for t in paraphrases],
+                      trans=np.asarray(row["trans"], np.float64), text=text[0], texts=options,
                       name=str(row.get("id") or ""), source=str(row.get("source") or ""))
 
 
-def read_motions(dataset_dir: str | os.PathLike, split: str, sources: Sequence[str] | None = None
-                 ) -> list[SMPLMotion]:
-    """Every motion of ``split`` (with its instruction, paraphrases and id), in file order."""
+def read_motions(dataset_dir: str | os.PathLike, split: str, sources: Sequence[str] | None = None,
+                 texts: str = "instruction") -> list[SMPLMotion]:
+    """Every motion of ``split`` (with its texts in mode ``texts``, its instruction and id), in file order."""
+    _check_mode(texts)
     columns = ["id", "source", "task", "instruction", "paraphrases", "fps", "pose", "trans"]
+    columns += ["scene"] if texts == "placement" else []
     table = read_split(dataset_dir, split, columns=columns, sources=sources)
     # Arrays as numpy, the text columns as Python values.
     table = table.with_format("numpy", columns=["pose", "trans", "fps"], output_all_columns=True)
-    return [row_motion(row) for row in table]
+    return [row_motion(row, texts) for row in table]

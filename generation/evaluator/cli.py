@@ -4,7 +4,8 @@
     zerowbc evaluator score --evaluator checkpoints/evaluator_cpu --dataset DIR [--split test]
 
 ``score`` prints R@1-3, MM-Dist, Diversity and the FID between the two halves of the split, each as
-mean ± 95 % interval over 20 repetitions.
+mean ± 95 % interval over 20 repetitions, against the texts the evaluator was trained on (its
+``texts``: the instructions, or the instructions with the placement, ``train --texts placement``).
 """
 
 from __future__ import annotations
@@ -14,6 +15,7 @@ import json
 import sys
 
 from generation.cli_common import load_motions, run_training, standalone_main, train_config, train_overrides
+from generation.data.reader import TEXT_MODES
 from zerowbc_envs import cli as env_cli
 
 _OVERRIDES = (("epochs", int), ("batch_size", int), ("lr", float), ("temperature", float), ("seed", int),
@@ -23,13 +25,14 @@ _OVERRIDES = (("epochs", int), ("batch_size", int), ("lr", float), ("temperature
 def cmd_train(args: argparse.Namespace) -> int:
     from generation.evaluator import training as tr
 
-    config = train_config(args, train_overrides(args, [name for name, _ in _OVERRIDES]), saved=tr.saved_config,
+    config = train_config(args, train_overrides(args, [*(name for name, _ in _OVERRIDES), "texts"]),
+                          saved=tr.saved_config,
                           fresh=lambda o: tr.EvaluatorTrainConfig(**o),
                           default_out_dir=tr.EvaluatorTrainConfig().out_dir)
 
     def build() -> tr.EvaluatorTrainer:
-        return tr.EvaluatorTrainer(config, load_motions(config.dataset, "train"), load_motions(config.dataset, "test"),
-                                   resume=args.resume)
+        return tr.EvaluatorTrainer(config, load_motions(config.dataset, "train", texts=config.texts),
+                                   load_motions(config.dataset, "test", texts=config.texts), resume=args.resume)
 
     return run_training(args, "evaluator", config, checkpoint_name=tr.CHECKPOINT_NAME, run_files=tr.RUN_FILES,
                         build=build, describe=lambda t: f"{len(t.features)} training motions, "
@@ -44,7 +47,7 @@ def cmd_score(args: argparse.Namespace) -> int:
         evaluator = MotionTextEvaluator.from_pretrained(args.evaluator)
     except ValueError as error:
         raise env_cli.CLIError(str(error)) from error
-    motions = load_motions(args.dataset, args.split, args.source)
+    motions = load_motions(args.dataset, args.split, args.source, texts=evaluator.config.texts)
     try:
         report = score_real(evaluator, motions, repetitions=args.repetitions, seed=args.seed)
     except ValueError as error:
@@ -62,6 +65,8 @@ def add_parser(commands: argparse._SubParsersAction) -> None:
     train.add_argument("--out-dir", dest="out_dir", help="run folder (default: runs/evaluator)")
     for name, kind in _OVERRIDES:
         train.add_argument(f"--{name.replace('_', '-')}", dest=name, type=kind)
+    train.add_argument("--texts", choices=TEXT_MODES,
+                       help="instruction (default) or placement: each text followed by where the prop and goal are")
     train.add_argument("--resume", action="store_true")
     train.add_argument("--force", action="store_true", help="replace a run that --out-dir already holds")
     train.set_defaults(run=cmd_train)

@@ -38,8 +38,13 @@ class EvaluatorConfig:
     fps: float = 30.0
     text_model: str = "all-MiniLM-L6-v2"
     text_fingerprint: str = ""  # sha256 of the text model's weights the evaluator was trained with
+    texts: str = "instruction"  # the texts it was trained on and scores against (generation.data.reader.TEXT_MODES)
 
     def __post_init__(self) -> None:
+        from generation.data.reader import TEXT_MODES
+
+        if self.texts not in TEXT_MODES:
+            raise ValueError(f"EvaluatorConfig.texts must be one of {list(TEXT_MODES)}, got {self.texts!r}")
         for name in ("width", "embed_dim"):
             value = getattr(self, name)
             if not isinstance(value, int) or isinstance(value, bool) or not 8 <= value <= 4096:

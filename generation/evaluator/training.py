@@ -7,7 +7,9 @@ symmetric InfoNCE loss of their cosine similarities at temperature ``temperature
 whose drawn texts are the same string are all positives of each other (several sequences share a
 templated instruction), so the loss never pushes a motion away from its own words. The frozen
 MiniLM embeddings of every paraphrase are computed once before training; the trained parts are the
-motion encoder and the text projection.
+motion encoder and the text projection. ``--texts placement`` trains on each paraphrase followed by
+where the prop and the goal are (generation.data.reader.row_texts), so that the evaluator's R-precision
+and MM-Dist can tell motions of one instruction in different room layouts apart.
 
 Run folder: ``checkpoint.safetensors`` (model, optimizer, RNG, history), ``history.json``,
 ``tensorboard/`` and ``evaluator/`` (the ``save_pretrained`` folder of the last checkpoint).
@@ -63,8 +65,13 @@ class EvaluatorTrainConfig:
     torch_threads: int = 1
     checkpoint_every: int = 200
     eval_clips: int = 256  # held-out pairs scored (R@1-3) after each epoch
+    texts: str = "instruction"  # or "placement": each paraphrase followed by where the prop and goal are
 
     def __post_init__(self) -> None:
+        from generation.data.reader import TEXT_MODES
+
+        if self.texts not in TEXT_MODES:
+            raise ValueError(f"evaluator training: texts must be one of {list(TEXT_MODES)}, got {self.texts!r}")
         for name in ("epochs", "batch_size", "checkpoint_every", "eval_clips", "width", "embed_dim"):
             value = getattr(self, name)
             if not isinstance(value, int) or isinstance(value, bool) or value < 1:
@@ -107,7 +114,8 @@ class EvaluatorTrainer:
         torch.manual_seed(config.seed)
         self.rng = np.random.default_rng(config.seed)
         self.model = MotionTextEvaluator(EvaluatorConfig(width=config.width, embed_dim=config.embed_dim,
-                                                         text_fingerprint=self.sentences.fingerprint))
+                                                         text_fingerprint=self.sentences.fingerprint,
+                                                         texts=config.texts))
         self.model._sentences = self.sentences
         self.features = [motion_features(m) for m in train]
         self.model.set_normalizer(self.features)
@@ -215,6 +223,9 @@ class EvaluatorTrainer:
         if meta.get("steps_per_epoch") != self.steps_per_epoch:
             raise StateError(f"{path}: the run had {meta.get('steps_per_epoch')} steps per epoch, this data gives "
                              f"{self.steps_per_epoch}; resume on the same dataset and batch size")
+        if meta["config"].get("texts", "instruction") != self.config.texts:
+            raise StateError(f"{path}: the run was trained on {meta['config'].get('texts', 'instruction')} texts, "
+                             f"not {self.config.texts}; resume without --texts or start a new run")
         load_module_state(self.model, tensors, "model/", str(path))
         load_optimizer_state(self.optimizer, tensors, meta["optimizer"], str(path))
         torch.set_rng_state(tensors["rng/torch"])

@@ -11,11 +11,12 @@ import torch
 from generation.data.dataset import BuildConfig, build
 from generation.data.reader import read_motions
 from generation.evaluator.metrics import evaluate, fid
-from generation.evaluator.model import MotionTextEvaluator
+from generation.evaluator.model import EvaluatorConfig, MotionTextEvaluator
 from generation.evaluator.scoring import score_real
 from generation.evaluator.text_encoder import SentenceEncoder
 from generation.evaluator.training import EvaluatorTrainConfig, EvaluatorTrainer
 from generation.smpl.motion import SMPLMotion
+from generation.training_state import StateError
 
 SHIPPED = Path(__file__).resolve().parents[3] / "checkpoints" / "evaluator_cpu"
 
@@ -95,3 +96,20 @@ def test_training_resumes_exactly_and_learns(tmp_path, heldout, sentences):
         assert torch.equal(value, resumed.model.state_dict()[key]), key
     k = max(2, steps // 4)
     assert np.mean(a[-k:]) < np.mean(a[:k])
+
+
+def test_the_texts_an_evaluator_scores_against_are_stored_and_checked(tmp_path, heldout, sentences):
+    config = EvaluatorTrainConfig(out_dir=str(tmp_path / "run"), dataset="unused", epochs=2, batch_size=16,
+                                  width=32, embed_dim=32, eval_clips=32, checkpoint_every=1000, texts="placement")
+    trainer = EvaluatorTrainer(config, heldout[:64], heldout[64:], sentences=sentences)
+    trainer.train(progress=False, stop_after=2)
+    again = MotionTextEvaluator.from_pretrained(tmp_path / "run" / "evaluator")
+    assert again.config.texts == "placement"
+    assert MotionTextEvaluator.from_pretrained(SHIPPED).config.texts == "instruction"  # saved before the field
+    with pytest.raises(StateError, match="trained on placement texts"):
+        EvaluatorTrainer(EvaluatorTrainConfig(**{**config.to_dict(), "texts": "instruction"}), heldout[:64],
+                         heldout[64:], sentences=sentences, resume=True)
+    with pytest.raises(ValueError, match="texts must be one of"):
+        EvaluatorTrainConfig(texts="layout")
+    with pytest.raises(ValueError, match="texts must be one of"):
+        EvaluatorConfig(texts="layout")
