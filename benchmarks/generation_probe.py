@@ -35,6 +35,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from generation.cli_common import benchmark_main, read_input
 from generation.data.reader import read_split
 from zerowbc_envs.utils.atomic import atomic_write_text
 
@@ -106,7 +107,8 @@ def main(argv: list[str] | None = None) -> int:
     torch.set_num_threads(1)
     from generation.vlm.loading import load_generator
 
-    split = {s: read_split(args.dataset, s, sources=["ego_interaction"]) for s in ("train", "test")}
+    split = {s: read_input("--dataset", lambda s=s: read_split(args.dataset, s, sources=["ego_interaction"]))
+             for s in ("train", "test")}
     rows = {s: [t[i] for i in range(len(t) if not (s == "train" and args.max_train) else min(args.max_train, len(t)))]
             for s, t in split.items()}
     y = {s: np.stack([target_xy(r) for r in rows[s]]) for s in rows}
@@ -114,7 +116,7 @@ def main(argv: list[str] | None = None) -> int:
     results = [{"model": "—", "representation": "the training split's mean target", "mean_m": float(mean_gap.mean()),
                 "median_m": float(np.median(mean_gap)), "alpha": float("nan")}]
     for label, folder in args.generator:
-        generator = load_generator(folder)
+        generator = read_input(f"generator {label!r}", lambda folder=folder: load_generator(folder))
         train, test = features(generator, rows["train"]), features(generator, rows["test"])
         for name in train:
             results.append({"model": label, "representation": name,
@@ -135,4 +137,4 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    raise SystemExit(benchmark_main("generation_probe", main))

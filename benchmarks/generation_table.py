@@ -39,6 +39,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from generation.cli_common import benchmark_main, read_input
 from generation.data.reader import read_split, row_motion, row_texts
 from generation.evaluator.model import MotionTextEvaluator
 from generation.evaluator.scoring import score_generated, score_real
@@ -151,11 +152,12 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     torch.set_num_threads(1)
 
-    evaluator = MotionTextEvaluator.from_pretrained(args.evaluator)
-    generators = {folder: load_generator(folder) for _, folder, _ in args.generator}
+    evaluator = read_input("--evaluator", lambda: MotionTextEvaluator.from_pretrained(args.evaluator))
+    generators = {folder: read_input(f"--generator {folder}", lambda folder=folder: load_generator(folder))
+                  for _, folder, _ in args.generator}
     results = []
     for test_set in TEST_SETS:
-        rows = test_rows(args.dataset, test_set, args.per_set)
+        rows = read_input("--dataset", lambda test_set=test_set: test_rows(args.dataset, test_set, args.per_set))
         results.append(real_row(evaluator, rows, test_set, args.repetitions))
         for label, folder, inputs in args.generator:
             results.append(generated_row(evaluator, generators[folder], rows, test_set, label, inputs,
@@ -170,4 +172,4 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    raise SystemExit(benchmark_main("generation_table", main))

@@ -93,3 +93,22 @@ def standalone_main(command: str, add_parser: Callable[[argparse._SubParsersActi
     argv = list(sys.argv[1:] if argv is None else argv)
     quiet = [a for a in argv[:1] if a in ("-q", "--quiet")]  # the global flag goes before the command
     return env_cli.main([*quiet, command, *argv[len(quiet):]], parser=parser)
+
+
+def read_input(what: str, load: Callable[[], Any]) -> Any:
+    """``load()``, with a folder or file it cannot read (a ValueError or OSError: a dataset that is not one, a
+    model folder without its config) raised as the CLIError that :func:`benchmark_main` prints as one line."""
+    try:
+        return load()
+    except (ValueError, OSError) as error:
+        raise env_cli.CLIError(f"{what}: {error}") from error
+
+
+def benchmark_main(name: str, main: Callable[[], int]) -> int:
+    """A benchmark script's entry point: bad input (:class:`~zerowbc_envs.cli.CLIError`) is one line on
+    stderr and exit status 2, without a traceback."""
+    try:
+        return main()
+    except env_cli.CLIError as error:
+        print(f"{name}: error: {error}", file=sys.stderr)
+        return 2

@@ -3,9 +3,12 @@
 from __future__ import annotations
 
 import json
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from generation.data.reader import read_split
 from generation.vlm.loading import load_generator
@@ -48,3 +51,14 @@ def test_targets_and_features_of_the_shipped_generator(small_dataset, load_bench
     together = probe.features(generator, rows, batch=len(rows))
     for name in feats:
         np.testing.assert_allclose(together[name], feats[name], atol=1e-4)
+
+
+@pytest.mark.parametrize("script", ["generation_probe.py", "generation_table.py"])
+def test_a_missing_dataset_or_model_folder_is_one_line_and_status_2(tmp_path, small_dataset, script):
+    bench = Path(__file__).resolve().parents[2] / "benchmarks" / script
+    for args in (["--dataset", str(tmp_path / "none"), "--generator", f"a={SHIPPED}"],
+                 ["--dataset", str(small_dataset), "--generator", f"a={tmp_path / 'no_model'}"]):
+        done = subprocess.run([sys.executable, str(bench), *args], capture_output=True, text=True, timeout=300)
+        errors = [line for line in done.stderr.splitlines() if "error" in line]
+        assert done.returncode == 2 and "Traceback" not in done.stderr, done.stderr
+        assert len(errors) == 1 and errors[0].startswith(script[:-3] + ": error: "), done.stderr
