@@ -29,25 +29,16 @@ from __future__ import annotations
 import argparse
 import csv
 import io
-import json
 from pathlib import Path
 
 import numpy as np
 import torch
 
 from generation.cli_common import benchmark_main, read_input
-from generation.data.reader import read_split
+from generation.data.reader import read_split, row_target
 from zerowbc_envs.utils.atomic import atomic_write_text
 
 ALPHAS = np.logspace(-3, 3, 13)
-
-
-def target_xy(row: dict) -> np.ndarray:
-    layout = json.loads(row["scene"])["layout"]
-    if layout.get("target") is not None:
-        return np.asarray(layout["target"], np.float64)
-    pose = layout["object_pose"]
-    return np.array([pose["x"], pose["y"]], np.float64)
 
 
 @torch.no_grad()
@@ -111,7 +102,7 @@ def main(argv: list[str] | None = None) -> int:
              for s in ("train", "test")}
     rows = {s: [t[i] for i in range(len(t) if not (s == "train" and args.max_train) else min(args.max_train, len(t)))]
             for s, t in split.items()}
-    y = {s: np.stack([target_xy(r) for r in rows[s]]) for s in rows}
+    y = {s: np.stack([row_target(r) for r in rows[s]]) for s in rows}
     mean_gap = np.linalg.norm(y["test"] - y["train"].mean(0), axis=1)
     results = [{"model": "—", "representation": "the training split's mean target", "mean_m": float(mean_gap.mean()),
                 "median_m": float(np.median(mean_gap)), "alpha": float("nan")}]

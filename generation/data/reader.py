@@ -115,6 +115,16 @@ def row_motion(row: dict, texts: str = "instruction") -> SMPLMotion:
                       name=str(row.get("id") or ""), source=str(row.get("source") or ""))
 
 
+def row_target(row: dict) -> np.ndarray | None:
+    """Where a row's task ends in its start frame, (x, y) m: the layout's target (the seat, the point past
+    the obstacle, where the box goes), else its prop (the ball); None without either (needs ``scene``)."""
+    layout = json.loads(row["scene"])["layout"] if row.get("scene") else {}
+    if layout.get("target") is not None:
+        return np.asarray(layout["target"], np.float64)
+    pose = layout.get("object_pose")
+    return None if pose is None else np.array([pose["x"], pose["y"]], np.float64)
+
+
 def read_motions(dataset_dir: str | os.PathLike, split: str, sources: Sequence[str] | None = None,
                  texts: str = "instruction") -> list[SMPLMotion]:
     """Every motion of ``split`` (with its texts in mode ``texts``, its instruction and id), in file order."""

@@ -72,10 +72,11 @@ HISTORY_NAME = "history.json"
 INITIAL_DIR = "initial"  # the freshly built tiny model a run starts from (its frozen weights live here)
 FINAL_DIR = "final"
 STATE_FORMAT = "zerowbc.vlm-train"
+TARGET_HEAD = "target_head"  # the auxiliary head's parameter prefix in the checkpoint (target_weight > 0)
 RUN_FILES = (CHECKPOINT_NAME, HISTORY_NAME, "tensorboard", INITIAL_DIR, FINAL_DIR)
 STAGES = ("stage1", "stage2")
 STAGE_SOURCES = {"stage1": ("ego_general", "text_only"), "stage2": ("ego_interaction",)}
-ROW_COLUMNS = ["id", "source", "instruction", "paraphrases", "image", "pose", "trans", "fps"]
+ROW_COLUMNS = ["id", "source", "instruction", "paraphrases", "image", "pose", "trans", "fps", "scene"]
 LORA_TARGETS = ("q_proj", "k_proj", "v_proj", "o_proj", "gate_proj", "up_proj", "down_proj")
 
 
@@ -119,6 +120,9 @@ class VLMTrainConfig:
     torch_threads: int = 1  # CPU threads (0: torch's default)
     checkpoint_every: int = 500  # optimizer steps
     max_train_samples: int = 0  # 0: every row of the stage's sources (a smaller number is for tests)
+    # Beyond the paper: weight of an auxiliary loss, the squared error (m^2) of a linear head that reads the
+    # task's target (start frame) from the LM's last hidden state at <motion_start>. 0: the paper's loss only.
+    target_weight: float = 0.0
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "betas", tuple(float(b) for b in self.betas))
@@ -148,6 +152,8 @@ class VLMTrainConfig:
             raise ValueError("vlm training: weight_decay must be >= 0 and betas two numbers in [0, 1)")
         if not self.grad_clip > 0.0:
             raise ValueError(f"vlm training: grad_clip must be > 0, got {self.grad_clip}")
+        if not (isinstance(self.target_weight, (int, float)) and 0.0 <= self.target_weight <= 100.0):
+            raise ValueError(f"vlm training: target_weight must be in [0, 100], got {self.target_weight!r}")
         if self.train_mode == "lora" and importlib.util.find_spec("peft") is None:
             raise ValueError("vlm training: train_mode 'lora' needs the peft package (pip install peft)")
         if not 0 <= self.seed < 2**63 or not 0 <= self.torch_threads <= 256:
@@ -218,6 +224,7 @@ class TrainRows:
     ids: list[str]
     texts: list[list[str]]  # per row: its instruction, then its other paraphrases (distinct)
     codes: dict[str, np.ndarray]  # row id -> VQ-VAE codes (N,) int64
+    targets: np.ndarray  # (N, 2) each row's target in its start frame (generation.data.reader.row_target); NaN: none
 
     def __len__(self) -> int:
         return len(self.ids)
@@ -225,14 +232,14 @@ class TrainRows:
 
 def read_rows(config: VLMTrainConfig, motion_tokenizer) -> TrainRows:
     """The stage's training rows; every motion encoded once here (the codes stay in memory)."""
-    from generation.data.reader import read_split, row_motion
+    from generation.data.reader import read_split, row_motion, row_target
 
     table = read_split(config.dataset, "train", columns=ROW_COLUMNS, sources=config.sources)
     if config.max_train_samples:
         table = table.select(range(min(len(table), config.max_train_samples)))
-    motions = table.select_columns(["id", "instruction", "paraphrases", "pose", "trans", "fps"]).with_format(
+    motions = table.select_columns(["id", "instruction", "paraphrases", "pose", "trans", "fps", "scene"]).with_format(
         "numpy", columns=["pose", "trans", "fps"], output_all_columns=True)
-    ids, texts, codes = [], [], {}
+    ids, texts, codes, targets = [], [], {}, []
     for row in motions:
         rid = str(row["id"])
         if rid in codes:
@@ -240,8 +247,11 @@ def read_rows(config: VLMTrainConfig, motion_tokenizer) -> TrainRows:
         ids.append(rid)
         texts.append(list(dict.fromkeys([str(row["instruction"]), *(str(t) for t in row["paraphrases"])])))
         codes[rid] = np.asarray(motion_tokenizer.encode(row_motion(row)), np.int64)
+        target = row_target(row)
+        targets.append(np.full(2, np.nan) if target is None else target)
     # The motion columns have been encoded; only the images are read again, per batch.
-    return TrainRows(table.select_columns(["id", "image"]), ids, texts, codes)
+    return TrainRows(table.select_columns(["id", "image"]), ids, texts, codes,
+                     np.asarray(targets, np.float64).reshape(-1, 2))
 
 
 def tiny_text_corpus(dataset: str) -> list[str]:
@@ -308,6 +318,11 @@ class VLMTrainer:
         self.generator = self._load_generator()
         self.parameters = {n: p for n, p in self.generator.model.named_parameters() if p.requires_grad}
         self.fingerprint = frozen_fingerprint(self.generator)
+        self.target_head = None
+        if config.target_weight > 0:  # trained and checkpointed with the LM, left out of final/
+            width = self.generator.model.get_input_embeddings().embedding_dim
+            self.target_head = torch.nn.Linear(width, 2).to(self.device)
+            self.parameters.update({f"{TARGET_HEAD}.{n}": p for n, p in self.target_head.named_parameters()})
         self.rows = read_rows(config, self.generator.motion_tokenizer)
         if len(self.rows) < config.samples_per_step:
             raise ValueError(f"vlm training: {len(self.rows)} training rows of {list(config.sources)}, fewer than "
@@ -393,7 +408,8 @@ class VLMTrainer:
         return pick, texts
 
     def _micro_batches(self, pick: np.ndarray, texts: list[str]) -> list[dict[str, torch.Tensor]]:
-        """The step's inputs, built now: images decoded and resized, prompts tokenized, codes from the cache."""
+        """The step's inputs, built now: images decoded and resized, prompts tokenized, codes from the cache;
+        with the auxiliary loss, each micro-batch's rows' targets under ``TARGET_HEAD``."""
         # A text-only run never shows an image: do not decode them.
         images = [None] * len(pick) if self.config.modality == "text" else \
             self.rows.table[[int(i) for i in pick]]["image"]
@@ -402,7 +418,22 @@ class VLMTrainer:
             seen_image, seen_text = ablate(image, text, self.config.modality)
             samples.append(self.generator.sample(seen_text, seen_image, codes=self.rows.codes[self.rows.ids[i]]))
         size = self.config.batch_size
-        return [self.generator.collate(samples[k:k + size]) for k in range(0, len(samples), size)]
+        batches = [self.generator.collate(samples[k:k + size]) for k in range(0, len(samples), size)]
+        if self.target_head is not None:
+            for k, batch in zip(range(0, len(samples), size), batches):
+                batch[TARGET_HEAD] = torch.as_tensor(self.rows.targets[pick[k:k + size]], dtype=torch.float32,
+                                                     device=self.device)
+        return batches
+
+    def _target_loss(self, batch: dict[str, torch.Tensor], target: torch.Tensor, output) -> torch.Tensor:
+        """Mean squared error (m^2) of the head's target from the last hidden state at <motion_start>."""
+        rows = torch.arange(len(target), device=target.device)
+        at = (batch["input_ids"] == self.generator.vocab.start_id).int().argmax(1)  # right-padded: the first one
+        predicted = self.target_head(output.hidden_states[-1][rows, at].float())
+        valid = torch.isfinite(target).all(1)
+        if not bool(valid.any()):
+            return predicted.sum() * 0.0
+        return ((predicted[valid] - target[valid]) ** 2).sum(1).mean()
 
     def train_step(self) -> dict[str, float]:
         cfg = self.config
@@ -418,18 +449,28 @@ class VLMTrainer:
         model.train()
         amp = cfg.autocast_dtype(self.device)
         self.optimizer.zero_grad(set_to_none=True)
-        loss_sum = 0.0
+        loss_sum = target_sum = 0.0
         for batch, count in zip(batches, counts):
+            target = batch.pop(TARGET_HEAD, None)
             with torch.autocast(self.device.type, dtype=amp) if amp else contextlib.nullcontext():
-                loss = model(**batch, use_cache=False).loss
-            (loss * (count / total)).backward()
+                output = model(**batch, use_cache=False, output_hidden_states=target is not None)
+                loss = output.loss
+                objective = loss
+                if target is not None:
+                    target_loss = self._target_loss(batch, target, output)
+                    objective = loss + self.config.target_weight * target_loss
+                    target_sum += float(target_loss.detach()) * count
+            (objective * (count / total)).backward()
             loss_sum += float(loss.detach()) * count
         grad_norm = torch.nn.utils.clip_grad_norm_(list(self.parameters.values()), cfg.grad_clip)
         self.optimizer.step()
         tokens = sum(int(b["attention_mask"].sum()) for b in batches)
         seconds = time.perf_counter() - started
-        return {"loss": loss_sum / total, "lr": lr, "grad_norm": float(grad_norm), "tokens": tokens,
-                "label_tokens": total, "tokens_per_s": tokens / max(seconds, 1e-9), "seconds": seconds}
+        record = {"loss": loss_sum / total, "lr": lr, "grad_norm": float(grad_norm), "tokens": tokens,
+                  "label_tokens": total, "tokens_per_s": tokens / max(seconds, 1e-9), "seconds": seconds}
+        if self.target_head is not None:
+            record["target_loss"] = target_sum / total
+        return record
 
     # -- logging -------------------------------------------------------------------------------
     def log(self, record: dict[str, float]) -> None:
@@ -439,8 +480,9 @@ class VLMTrainer:
 
             self._writer = SummaryWriter(str(self.out_dir / "tensorboard"), purge_step=self.step)
         self._writer.add_scalar("loss/train", record["loss"], self.step)
-        for name in ("lr", "grad_norm", "tokens_per_s"):
-            self._writer.add_scalar(f"train/{name}", record[name], self.step)
+        for name in ("lr", "grad_norm", "tokens_per_s", "target_loss"):
+            if name in record:
+                self._writer.add_scalar(f"train/{name}", record[name], self.step)
 
     # -- checkpoints ---------------------------------------------------------------------------
     def save(self) -> Path:

@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from generation.data.reader import read_split
+from generation.data.reader import read_split, row_target
 from generation.vlm.loading import load_generator
 
 SHIPPED = Path(__file__).resolve().parents[2] / "checkpoints" / "generator_tiny_cpu"
@@ -30,13 +30,14 @@ def test_a_probe_finds_a_linear_target_and_not_noise(load_benchmark):
 
 
 def test_targets_and_features_of_the_shipped_generator(small_dataset, load_benchmark):
+    assert row_target({"scene": ""}) is None
     probe = load_benchmark("generation_probe")
     rows = read_split(small_dataset, "test", sources=["ego_interaction"])
     rows = [rows[i] for i in range(len(rows))]
     for row in rows:
         layout = json.loads(row["scene"])["layout"]
         expected = layout["target"] or [layout["object_pose"]["x"], layout["object_pose"]["y"]]
-        np.testing.assert_allclose(probe.target_xy(row), expected)
+        np.testing.assert_allclose(row_target(row), expected)
     generator = load_generator(SHIPPED)
     feats = probe.features(generator, rows, batch=1)
     width = generator.model.config.text_config.hidden_size

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 import torch
 
-from generation.data.reader import read_split
+from generation.data.reader import read_split, row_target
 from generation.training_state import load_state
 from generation.vlm import cli
 from generation.vlm.model import MotionGenerator
@@ -111,12 +111,57 @@ def test_stage2_starts_from_stage1_final(stage1_run, small_dataset, tmp_path):
     assert meta["config"]["stage"] == "stage2" and meta["start_folder"] == str((run / FINAL_DIR).resolve())
 
 
+def test_the_target_head_learns_resumes_exactly_and_stays_out_of_the_model(small_dataset, vqvae_dir, tmp_path):
+    config = tiny_config(small_dataset, vqvae_dir, tmp_path / "a", epochs=3, target_weight=1.0, lr=1e-2,
+                         max_train_samples=8, batch_size=4, grad_accumulation=1, paraphrases=False,
+                         schedule="constant")
+    straight = VLMTrainer(config)
+    rows = straight.rows
+    found = read_split(small_dataset, "train", columns=["id", "scene"], sources=list(config.sources))
+    scene = dict(zip(found["id"], found["scene"], strict=True))
+    for rid, target in zip(rows.ids, rows.targets, strict=True):  # the row's own target, NaN without one
+        expected = row_target({"scene": scene[rid]})
+        np.testing.assert_allclose(target, np.full(2, np.nan) if expected is None else expected)
+    assert np.isfinite(rows.targets).all(1).any() and not np.isfinite(rows.targets).all()
+    straight.train(progress=False)
+    record = straight.history.train[-1]
+    assert record["target_loss"] >= 0 and {"target_head.weight", "target_head.bias"} <= set(straight.parameters)
+
+    first = VLMTrainer(dataclasses.replace(config, out_dir=str(tmp_path / "b")))
+    first.train(progress=False, stop_after=1)
+    resumed = VLMTrainer(dataclasses.replace(config, out_dir=str(tmp_path / "b")), resume=True)
+    resumed.train(progress=False)
+    assert [h["target_loss"] for h in resumed.history.train] == [h["target_loss"] for h in straight.history.train]
+    assert torch.equal(resumed.parameters["target_head.weight"], straight.parameters["target_head.weight"])
+    final = MotionGenerator.from_pretrained(tmp_path / "b" / FINAL_DIR)  # the head is not part of the model
+    assert not any("target_head" in n for n, _ in final.model.named_parameters())
+
+
+def test_the_target_loss_reads_the_state_at_motion_start(small_dataset, vqvae_dir, tmp_path):
+    trainer = VLMTrainer(tiny_config(small_dataset, vqvae_dir, tmp_path, target_weight=1.0, max_train_samples=8,
+                                     batch_size=8, grad_accumulation=1))
+    pick, texts = trainer.step_rows(0)
+    batch = trainer._micro_batches(pick, texts)[0]
+    target = batch.pop("target_head")
+    output = trainer.generator.model(**batch, use_cache=False, output_hidden_states=True)
+    start = [int((ids == trainer.generator.vocab.start_id).nonzero()[0]) for ids in batch["input_ids"]]
+    state = torch.stack([output.hidden_states[-1][i, at] for i, at in enumerate(start)])
+    with torch.no_grad():  # the head set to read the state's first two channels: the loss is their error
+        trainer.target_head.weight.zero_()
+        trainer.target_head.weight[0, 0] = trainer.target_head.weight[1, 1] = 1.0
+        trainer.target_head.bias.zero_()
+        valid = torch.isfinite(target).all(1)
+        expected = ((state[valid, :2] - target[valid]) ** 2).sum(1).mean()
+        torch.testing.assert_close(trainer._target_loss(batch, target, output), expected)
+
+
 @pytest.mark.parametrize("change, message", [
     ({"stage": "stage3"}, "stage must be one of"), ({"sources": ("nymeria",)}, "sources must be distinct"), ({"text_vocab_size": 100}, "text_vocab_size"),
     ({"lr": 0.0}, "lr must be in"), ({"grad_accumulation": 0}, "grad_accumulation must be an integer >= 1"),
     ({"precision": "fp16"}, "precision must be"), ({"train_mode": "full"}, "train_mode must be"),
     ({"schedule": "step"}, "schedule must be"), ({"warmup_steps": -1}, "warmup_steps"), ({"model": ""}, "model must"),
     ({"stage": "stage2", "model": "tiny"}, "stage 2 fine-tunes stage 1"), ({"grad_clip": 0.0}, "grad_clip"),
+    ({"target_weight": -1.0}, "target_weight"), ({"target_weight": float("nan")}, "target_weight"),
 ])
 def test_bad_configs_are_refused_where_built(change, message):
     with pytest.raises(ValueError, match=message):
