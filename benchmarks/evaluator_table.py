@@ -28,6 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
+from generation.cli_common import benchmark_main, read_input
 from generation.data.reader import read_motions, read_split, row_texts
 from generation.evaluator.metrics import evaluate
 from generation.evaluator.model import MotionTextEvaluator
@@ -79,11 +80,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", default="outputs/evaluator_table")
     args = parser.parse_args(argv)
 
-    evaluator = MotionTextEvaluator.from_pretrained(args.evaluator)
+    evaluator = read_input("--evaluator", lambda: MotionTextEvaluator.from_pretrained(args.evaluator))
     rows = []
     for source in (*SOURCES, "all"):
         sources = None if source == "all" else [source]
-        motions = read_motions(args.dataset, args.split, sources=sources, texts=evaluator.config.texts)
+        motions = read_input("--dataset", lambda sources=sources: read_motions(
+            args.dataset, args.split, sources=sources, texts=evaluator.config.texts))
         if len(motions) < MIN_MOTIONS:  # a small dataset: the row stays, its scores do not exist
             rows.append({"pairs": f"real, {source} (under {MIN_MOTIONS} motions: not scored)", "motions": len(motions)})
             continue
@@ -122,4 +124,4 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    raise SystemExit(benchmark_main("evaluator_table", main))

@@ -22,8 +22,10 @@ import time
 
 import torch
 
+from generation.cli_common import benchmark_main, read_input
 from generation.data.reader import read_split
 from generation.vlm.loading import load_generator
+from zerowbc_envs.cli import CLIError
 
 
 def timed(fn, repeats: int) -> tuple[float, float, float, object]:
@@ -45,8 +47,11 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     torch.set_num_threads(args.threads)
 
-    generator = load_generator(args.generator)
-    row = read_split(args.dataset, "test", sources=["ego_interaction"])[0]
+    generator = read_input("--generator", lambda: load_generator(args.generator))
+    rows = read_input("--dataset", lambda: read_split(args.dataset, "test", sources=["ego_interaction"]))
+    if not len(rows):
+        raise CLIError(f"{args.dataset}: no ego-interaction rows in the test split")
+    row = rows[0]
     image, text = row["image"], row["instruction"]
     prefix = generator.generate_tokens(image, text, max_tokens=8).codes
     cases = {
@@ -65,4 +70,4 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    raise SystemExit(benchmark_main("generation_latency", main))

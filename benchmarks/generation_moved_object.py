@@ -21,6 +21,7 @@ import numpy as np
 import torch
 from PIL import Image
 
+from generation.cli_common import benchmark_main, read_input
 from generation.data.camera import ChestCamera
 from generation.data.reader import read_split
 from generation.data.render import EgoRenderer
@@ -28,6 +29,7 @@ from generation.data.scene import Pose2D
 from generation.data.scene_props import StagedScene, place, staged_from_dict
 from generation.smpl.motion import forward_kinematics
 from generation.vlm.loading import load_generator
+from zerowbc_envs.cli import CLIError
 
 
 def moved(staged: StagedScene, shift: np.ndarray) -> StagedScene:
@@ -49,11 +51,11 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     torch.set_num_threads(1)
 
-    generator = load_generator(args.generator)
-    table = read_split(args.dataset, "test", sources=["ego_interaction"])
+    generator = read_input("--generator", lambda: load_generator(args.generator))
+    table = read_input("--dataset", lambda: read_split(args.dataset, "test", sources=["ego_interaction"]))
     rows = [table[i] for i in range(len(table)) if table[i]["task"] == args.task][: args.samples]
     if not rows:
-        raise SystemExit(f"no {args.task!r} samples in the test split")
+        raise CLIError(f"{args.dataset}: no {args.task!r} samples in the test split")
     height, width = np.asarray(rows[0]["image"]).shape[:2]
     gaps_old, gaps_new, followed, kept = [], [], [], 0
     with EgoRenderer((height, width)) as renderer:
@@ -89,4 +91,4 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    raise SystemExit(benchmark_main("generation_moved_object", main))

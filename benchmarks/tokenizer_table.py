@@ -23,6 +23,7 @@ from pathlib import Path
 
 import torch
 
+from generation.cli_common import benchmark_main, read_input
 from generation.data.reader import read_motions
 from generation.tokenizer.config import PRESETS
 from generation.tokenizer.metrics import METRICS, reconstruction_metrics
@@ -82,9 +83,10 @@ def main(argv: list[str] | None = None) -> int:
 
     recon_rows = []
     for label, folder in args.tokenizer:
-        model = load_pretrained(folder)
+        model = read_input(f"--tokenizer {folder}", lambda folder=folder: load_pretrained(folder))
         for source in (*SOURCES, "all"):
-            motions = read_motions(args.dataset, args.split, sources=None if source == "all" else [source])
+            motions = read_input("--dataset", lambda source=source: read_motions(
+                args.dataset, args.split, sources=None if source == "all" else [source]))
             if args.max_clips:
                 motions = motions[: args.max_clips * (len(SOURCES) if source == "all" else 1)]
             metrics = reconstruction_metrics(model, motions)
@@ -121,4 +123,4 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    raise SystemExit(benchmark_main("tokenizer_table", main))

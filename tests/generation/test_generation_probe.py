@@ -1,8 +1,10 @@
-"""benchmarks/generation_probe.py: ridge probes to the target, and what each stage of a generator gives them."""
+"""benchmarks/generation_probe.py: ridge probes to the target, and what each stage of a generator gives them;
+the generation benchmarks' one-line errors for a dataset or model folder they cannot read."""
 
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -54,12 +56,26 @@ def test_targets_and_features_of_the_shipped_generator(small_dataset, load_bench
         np.testing.assert_allclose(together[name], feats[name], atol=1e-4)
 
 
-@pytest.mark.parametrize("script", ["generation_probe.py", "generation_table.py"])
+# Per script: the arguments that name a model folder, given a folder that does not hold one.
+MODEL_ARGS = {
+    "generation_probe.py": lambda model: ["--generator", f"a={model}"],
+    "generation_table.py": lambda model: ["--generator", f"a={model}"],
+    "evaluator_table.py": lambda model: ["--evaluator", str(model)],
+    "tokenizer_table.py": lambda model: ["--tokenizer", f"a={model}"],
+    "generation_moved_object.py": lambda model: ["--generator", str(model)],
+    "generation_latency.py": lambda model: ["--generator", str(model)],
+}
+
+
+@pytest.mark.parametrize("script", sorted(MODEL_ARGS))
 def test_a_missing_dataset_or_model_folder_is_one_line_and_status_2(tmp_path, small_dataset, script):
     bench = Path(__file__).resolve().parents[2] / "benchmarks" / script
-    for args in (["--dataset", str(tmp_path / "none"), "--generator", f"a={SHIPPED}"],
-                 ["--dataset", str(small_dataset), "--generator", f"a={tmp_path / 'no_model'}"]):
-        done = subprocess.run([sys.executable, str(bench), *args], capture_output=True, text=True, timeout=300)
+    shipped = {"evaluator_table.py": SHIPPED.parent / "evaluator_cpu",
+               "tokenizer_table.py": SHIPPED.parent / "tokenizer_cpu"}.get(script, SHIPPED)
+    for args in (["--dataset", str(tmp_path / "none"), *MODEL_ARGS[script](shipped)],
+                 ["--dataset", str(small_dataset), *MODEL_ARGS[script](tmp_path / "no_model")]):
+        done = subprocess.run([sys.executable, str(bench), *args], capture_output=True, text=True, timeout=300,
+                              env={**os.environ, "MUJOCO_GL": "egl"})
         errors = [line for line in done.stderr.splitlines() if "error" in line]
         assert done.returncode == 2 and "Traceback" not in done.stderr, done.stderr
         assert len(errors) == 1 and errors[0].startswith(script[:-3] + ": error: "), done.stderr
