@@ -36,6 +36,7 @@ import torch
 
 from generation.cli_common import benchmark_main, read_input
 from generation.data.reader import read_split, row_target
+from zerowbc_envs.cli import parse_labelled
 from zerowbc_envs.utils.atomic import atomic_write_text
 
 ALPHAS = np.logspace(-3, 3, 13)
@@ -81,17 +82,10 @@ def probe_error(train_x: np.ndarray, train_y: np.ndarray, test_x: np.ndarray, te
             "alpha": float(model[-1].alpha_)}
 
 
-def _row(text: str) -> tuple[str, str]:
-    label, sep, folder = text.partition("=")
-    if not sep or not label or not folder:
-        raise argparse.ArgumentTypeError(f"expected LABEL=FOLDER, got {text!r}")
-    return label, folder
-
-
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--dataset", required=True)
-    parser.add_argument("--generator", action="append", type=_row, default=[], metavar="LABEL=FOLDER", required=True)
+    parser.add_argument("--generator", action="append", type=parse_labelled, default=[], metavar="LABEL=FOLDER", required=True)
     parser.add_argument("--max-train", type=int, default=0, help="training rows for the probes (0: all)")
     parser.add_argument("--out", default="outputs/generation_probe")
     args = parser.parse_args(argv)

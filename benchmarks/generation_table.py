@@ -47,6 +47,7 @@ from generation.smpl.motion import forward_kinematics
 from generation.vlm.decoding import MODES
 from generation.vlm.loading import load_generator
 from generation.vlm.modality import MODALITIES, ablate
+from zerowbc_envs.cli import parse_labelled
 from zerowbc_envs.utils.atomic import atomic_write_text
 
 TEST_SETS = ("ego_interaction", "ego_general")
@@ -54,9 +55,7 @@ COLUMNS = ("fid", "r3", "mm_dist", "diversity")
 
 
 def _row(text: str) -> tuple[str, str, str | None]:
-    label, sep, rest = text.partition("=")
-    if not sep:
-        raise argparse.ArgumentTypeError(f"--generator takes LABEL=FOLDER[@inputs], got {text!r}")
+    label, rest = parse_labelled(text)
     folder, _, inputs = rest.partition("@")
     if inputs and inputs not in MODALITIES:
         raise argparse.ArgumentTypeError(f"inputs must be one of {MODALITIES}, got {inputs!r}")

@@ -29,16 +29,10 @@ from generation.tokenizer.config import PRESETS
 from generation.tokenizer.metrics import METRICS, reconstruction_metrics
 from generation.tokenizer.model import MotionVQVAE
 from generation.tokenizer.pretrained import load_pretrained
+from zerowbc_envs.cli import parse_labelled
 from zerowbc_envs.utils.atomic import atomic_write_text
 
 SOURCES = ("ego_interaction", "ego_general", "text_only")
-
-
-def _labelled(text: str) -> tuple[str, str]:
-    label, sep, path = text.partition("=")
-    if not sep:
-        raise argparse.ArgumentTypeError(f"--tokenizer takes LABEL=FOLDER, got {text!r}")
-    return label, path
 
 
 def throughput(model: MotionVQVAE, frames: int = 240, batch: int = 16, repeats: int = 5) -> tuple[float, float]:
@@ -75,7 +69,7 @@ def _markdown(rows: list[dict], columns: list[str]) -> str:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--dataset", required=True)
-    parser.add_argument("--tokenizer", action="append", type=_labelled, default=[], metavar="LABEL=FOLDER")
+    parser.add_argument("--tokenizer", action="append", type=parse_labelled, default=[], metavar="LABEL=FOLDER")
     parser.add_argument("--split", default="test")
     parser.add_argument("--max-clips", type=int, default=0, help="per source (0: all)")
     parser.add_argument("--out", default="outputs/tokenizer_table")

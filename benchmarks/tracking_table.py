@@ -38,17 +38,11 @@ import numpy as np
 
 from agents.evaluate import evaluate
 from agents.policies import FeedforwardPolicy, load_policy
+from zerowbc_envs.cli import parse_labelled
 from zerowbc_envs.metrics import METRIC_NAMES
 from zerowbc_envs.utils.atomic import atomic_write_text
 
 BASELINE = "reference feedforward"
-
-
-def parse_policy(text: str) -> tuple[str, str]:
-    label, sep, path = text.partition("=")
-    if not sep or not label or not path:
-        raise argparse.ArgumentTypeError(f"--policy takes LABEL=PATH, got {text!r}")
-    return label, path
 
 
 def family(clip_name: str) -> str:
@@ -129,7 +123,7 @@ def settings(results: dict[str, dict[str, dict]]) -> str:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--motions", action="append", help="'builtin' or a folder of clips (repeatable)")
-    parser.add_argument("--policy", action="append", type=parse_policy, default=[], metavar="LABEL=PATH")
+    parser.add_argument("--policy", action="append", type=parse_labelled, default=[], metavar="LABEL=PATH")
     parser.add_argument("--clip", action="append", help="only these clips of every motion set (repeatable)")
     parser.add_argument("--episodes", type=int, default=1, help="episodes per clip (needs --reset-noise-scale)")
     parser.add_argument("--reset-noise-scale", type=float, default=0.0)

@@ -132,3 +132,14 @@ def test_render_camera_writes_png_of_requested_size(tmp_path):
     image = iio.imread(out)
     assert image.shape == (*SIZE, 3)
     assert sorted(p.name for p in out.parent.iterdir()) == ["chest.png"]
+
+
+def test_labelled_rows_split_at_the_first_equals_sign_and_need_both_parts():
+    import argparse
+
+    from zerowbc_envs.cli import parse_labelled
+
+    assert parse_labelled("tiny, text only=runs/a=b/final@text") == ("tiny, text only", "runs/a=b/final@text")
+    for bad in ("no-equals", "=path", "label="):
+        with pytest.raises(argparse.ArgumentTypeError, match="expected LABEL=PATH"):
+            parse_labelled(bad)

@@ -74,6 +74,14 @@ class CLIError(Exception):
 
 
 # ---------------------------------------------------------------------------- input helpers
+def parse_labelled(text: str) -> tuple[str, str]:
+    """``"LABEL=PATH"`` -> (label, path), both non-empty: how benchmarks name the rows they compare."""
+    label, sep, path = text.partition("=")
+    if not sep or not label or not path:
+        raise argparse.ArgumentTypeError(f"expected LABEL=PATH, got {text!r}")
+    return label, path
+
+
 def parse_size(text: str) -> tuple[int, int]:
     """``"HxW"`` -> (height, width): even (the video codec's chroma blocks) and within the framebuffer."""
     try:

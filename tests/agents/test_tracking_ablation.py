@@ -45,7 +45,7 @@ def test_each_variant_trains_once_to_the_budget_and_all_are_scored_together(tmp_
     assert policies == ["shipped CPU tracker=ship.pt", f"ours={out / 'ours' / 'policy.pt'}",
                         f"w/o F.C.={out / 'wo_fc' / 'policy.pt'}"]
     assert "--by-family" in table
-    parse = load_benchmark("tracking_table").parse_policy
+    parse = load_benchmark("tracking_table").parse_labelled  # the parser tracking_table reads --policy with
     assert all(parse(f"{label}=x.pt") == (label, "x.pt") for label in ablation.LABELS.values())  # no "=" in a label
 
 
