@@ -81,10 +81,13 @@ def read_split(dataset_dir: str | os.PathLike, split: str, columns: Sequence[str
     return table
 
 
-def _placed(options: list[str], row: dict) -> list[str]:
+def _placement(row: dict) -> str:
     if "scene" not in row:
         raise DatasetError("placement texts need the dataset's scene column")
-    phrase = placement_phrase(scene_from_dict(json.loads(row["scene"])["layout"])) if row["scene"] else ""
+    return placement_phrase(scene_from_dict(json.loads(row["scene"])["layout"])) if row["scene"] else ""
+
+
+def _placed(options: list[str], phrase: str) -> list[str]:
     return [f"{t}; {phrase}" for t in options] if phrase else options
 
 
@@ -99,7 +102,7 @@ def row_texts(row: dict, texts: str = "instruction") -> list[str]:
     without a place to describe keeps them as they are."""
     _check_mode(texts)
     options = [str(t) for t in (row.get("paraphrases") or [row.get("instruction") or ""])]
-    return _placed(options, row) if texts == "placement" else options
+    return _placed(options, _placement(row)) if texts == "placement" else options
 
 
 def row_motion(row: dict, texts: str = "instruction") -> SMPLMotion:
@@ -109,7 +112,8 @@ def row_motion(row: dict, texts: str = "instruction") -> SMPLMotion:
     text = [str(row.get("instruction") or "")]
     options = [str(t) for t in row.get("paraphrases") or []]
     if texts == "placement":
-        text, options = _placed(text, row), _placed(options, row)
+        phrase = _placement(row)  # one layout parse for the instruction and its paraphrases
+        text, options = _placed(text, phrase), _placed(options, phrase)
     return SMPLMotion(fps=float(row["fps"]), pose=np.asarray(row["pose"], np.float64),
                       trans=np.asarray(row["trans"], np.float64), text=text[0], texts=options,
                       name=str(row.get("id") or ""), source=str(row.get("source") or ""))
