@@ -155,6 +155,29 @@ def budget(runs_dir: Path, names: tuple[str, ...]) -> str:
     return f"{' + '.join(parts)} steps, {seconds / 60:.1f} min"
 
 
+def mismatches(runs: list[Run], runs_dir: Path) -> list[str]:
+    """Where a trained run's checkpoint disagrees with the plan's ``--epochs`` / ``--seed`` (scored as it is,
+    such a run would be labelled with a budget or seed it was not trained with)."""
+    from safetensors import safe_open
+
+    from generation.training_state import META_KEY
+
+    found = []
+    for run in runs:
+        planned = {run.args[i].lstrip("-"): run.args[i + 1] for i in range(len(run.args) - 1)
+                   if run.args[i] in ("--epochs", "--seed")}
+        path = runs_dir / run.name / "checkpoint.safetensors"
+        try:
+            with safe_open(str(path), "pt") as handle:
+                trained = json.loads(handle.metadata()[META_KEY])["config"]
+        except Exception as error:  # safetensors raises its own types for corrupt headers
+            found.append(f"{path}: not a readable training checkpoint ({type(error).__name__})")
+            continue
+        found += [f"{run.name} was trained with {key} {trained.get(key)}, the plan asks {value}"
+                  for key, value in planned.items() if str(trained.get(key)) != value]
+    return found
+
+
 TABLES = {
     # table -> rows of (label, final run, the runs whose steps it took), and the test sets
     "data": ([("ego-general", "general", ("general",)),
@@ -208,6 +231,11 @@ def main(argv: list[str] | None = None) -> int:
     if missing:
         parser.exit(2, f"generation_ablation: {runs_dir} lacks the trained runs {missing}; train them first "
                        f"(without --no-train)\n")
+    wrong = mismatches(runs, runs_dir)
+    if wrong:  # training would have refused these too (a resume with other settings)
+        parser.exit(2, f"generation_ablation: {runs_dir} holds other runs than planned: {wrong[0]}"
+                       f"{f' (and {len(wrong) - 1} more)' if len(wrong) > 1 else ''}; pass the settings they "
+                       f"were trained with (--seed, --stage1-steps, --stage2-epochs, --ground-epochs)\n")
     torch.set_num_threads(1)
 
     from generation_table import csv_text, generated_row, markdown, real_row, test_rows  # benchmarks/, beside this

@@ -12,12 +12,22 @@ egocentric dataset under ``--out`` for the generation benchmarks; the full mode 
 ``--dataset`` (built with ``python -m generation.data.dataset outputs/egosynth_v1 --ego-interaction
 2000 --ego-general 3000 --text-only 3000 --zero-shot 200``, about 8 minutes). The exit status is 1
 when any benchmark failed.
+
+The two studies that train (the tracking ablation's five trackers, the generation ablation's nine
+runs) train under ``--out`` unless ``--tracking-runs`` / ``--generation-runs`` name folders that
+already hold them; then they only score (a run is resumed up to its budget, so a finished one is
+left as it is). Each step's result is kept in ``OUT/results/<step>.json`` and the report is built
+from every kept result, so ``--only STEP`` reruns one benchmark and updates its section alone:
+
+    python benchmarks/run_all.py --tracking-runs runs/tracking_ablation --task-train runs/task_train \
+        --task-heldout runs/task_heldout --generation-runs runs/gen_ablation_seed1 --generation-seed 1
 """
 
 from __future__ import annotations
 
 import argparse
 import datetime
+import json
 import os
 import platform
 import subprocess
@@ -35,7 +45,8 @@ QUICK_DATASET = ["--ego-interaction", "340", "--ego-general", "340", "--text-onl
 
 @dataclass(frozen=True)
 class Step:
-    """One benchmark: its script, its arguments in full and quick mode (``{out}``, ``{dataset}`` filled in)."""
+    """One benchmark: its script, its arguments in full and quick mode (``{out}``, ``{dataset}``, the
+    study folders and seeds filled in by ``main``)."""
 
     name: str
     script: str
@@ -55,7 +66,8 @@ STEPS: tuple[Step, ...] = (
           "--out", "{out}/tracking", "--no-progress")),
     # Trains five trackers from scratch (about an hour on 2 cores at 1,200 iterations each).
     Step("tracking_ablation", "tracking_ablation.py",
-         ("--out", "{out}/tracking_ablation", "--init-std", "0.3", "--shipped", "checkpoints/tracker_cpu/policy.pt"),
+         ("--out", "{tracking_runs}", "--seed", "{tracking_seed}", "{task_sets}", "--init-std", "0.3",
+          "--shipped", "checkpoints/tracker_cpu/policy.pt"),
          ("--out", "{out}/tracking_ablation", "--iterations", "2", "--num-envs", "8", "--variants", "ours", "wo_fc",
           "--per-task", "1", "--heldout-per-task", "1", "--episodes", "1"), timeout_s=3 * 3600.0),
     Step("tokenizer", "tokenizer_table.py",
@@ -78,10 +90,19 @@ STEPS: tuple[Step, ...] = (
           "--repetitions", "2", "--out", "{out}/generation")),
     # Trains its nine runs (about an hour on 2 cores) unless --runs already holds them.
     Step("generation_ablation", "generation_ablation.py",
-         ("--dataset", "{dataset}", "--runs", "{out}/generation_ablation_runs", "--out", "{out}/generation_ablation"),
+         ("--dataset", "{dataset}", "--runs", "{generation_runs}", "--seed", "{generation_seed}",
+          "--out", "{out}/generation_ablation"),
          ("--dataset", "{dataset}", "--runs", "{out}/generation_ablation_runs", "--stage1-steps", "4",
           "--stage2-epochs", "1", "--ground-epochs", "1", "--per-set", "64", "--repetitions", "2",
           "--out", "{out}/generation_ablation"), timeout_s=3 * 3600.0),
+    # The same runs scored by the placement evaluator, which can tell where the prop is (the modality claim).
+    Step("generation_ablation_placement", "generation_ablation.py",
+         ("--dataset", "{dataset}", "--runs", "{generation_runs}", "--seed", "{generation_seed}", "--no-train",
+          "--evaluator", "checkpoints/evaluator_placement_cpu", "--out", "{out}/generation_ablation_placement"),
+         ("--dataset", "{dataset}", "--runs", "{out}/generation_ablation_runs", "--no-train", "--stage1-steps", "4",
+          "--stage2-epochs", "1", "--ground-epochs", "1", "--evaluator", "checkpoints/evaluator_placement_cpu",
+          "--per-set", "64", "--repetitions", "2",
+          "--out", "{out}/generation_ablation_placement")),
     Step("generation_latency", "generation_latency.py", ("--dataset", "{dataset}"),
          ("--dataset", "{dataset}", "--repeats", "2")),
     Step("moved_object", "generation_moved_object.py", ("--dataset", "{dataset}"),
@@ -90,7 +111,9 @@ STEPS: tuple[Step, ...] = (
          ("--dataset", "{dataset}", "--generator", "tiny=checkpoints/generator_tiny_cpu", "--out", "{out}/generation_probe"),
          ("--dataset", "{dataset}", "--generator", "tiny=checkpoints/generator_tiny_cpu", "--max-train", "64",
           "--out", "{out}/generation_probe")),
-    Step("tasks", "tasks.py", ("--trials", "50", "--workers", "2", "--out", "{out}/tasks"),
+    # The general column executes with the tracking ablation's general tracker (w/o Interact.).
+    Step("tasks", "tasks.py", ("--trials", "50", "--workers", "2", "--general-policy",
+                               "{tracking_runs}/wo_interact/policy.pt", "--out", "{out}/tasks"),
          ("--quick", "--trials", "1", "--out", "{out}/tasks")),
     Step("server", "server_latency.py", ("--csv", "{out}/server_latency.csv"),
          ("--quick", "--csv", "{out}/server_latency.csv")),
@@ -133,8 +156,16 @@ def build_quick_dataset(out: Path) -> Path:
     return folder
 
 
-def run_step(step: Step, quick: bool, out: Path, dataset: Path) -> dict:
-    args = [a.format(out=out, dataset=dataset) for a in (step.quick if quick else step.full)]
+def step_args(step: Step, quick: bool, places: dict[str, str], task_sets: list[str]) -> list[str]:
+    """The step's arguments with the placeholders filled; ``{task_sets}`` stands for ``--motions A --heldout B``
+    or for nothing."""
+    args = []
+    for arg in step.quick if quick else step.full:
+        args += task_sets if arg == "{task_sets}" else [arg.format(**places)]
+    return args
+
+
+def run_step(step: Step, args: list[str], out: Path) -> dict:
     command = [sys.executable, str(BENCH / step.script), *args]
     start = time.perf_counter()
     try:
@@ -145,34 +176,52 @@ def run_step(step: Step, quick: bool, out: Path, dataset: Path) -> dict:
         status, stdout, stderr = "timeout", error.stdout or "", f"timed out after {step.timeout_s:.0f} s"
     seconds = time.perf_counter() - start
     shown = " ".join(["python", f"benchmarks/{step.script}", *args]).replace(str(out), "OUT")
-    return {"step": step, "command": shown, "status": status, "seconds": seconds,
+    return {"name": step.name, "command": shown, "status": status, "seconds": seconds,
+            "finished": f"{datetime.datetime.now(datetime.timezone.utc):%Y-%m-%d %H:%M} UTC",
+            "commit": commit(),
             "stdout": stdout if isinstance(stdout, str) else stdout.decode(errors="replace"),
             "stderr": stderr if isinstance(stderr, str) else stderr.decode(errors="replace")}
 
 
-def files_of(out: Path, step: Step) -> list[Path]:
+def kept_results(out: Path, steps: tuple[Step, ...]) -> list[dict]:
+    """The results kept under ``out/results`` for the steps that still exist, in the steps' order."""
+    kept = []
+    for step in steps:
+        path = out / "results" / f"{step.name}.json"
+        if path.is_file():
+            try:
+                kept.append(json.loads(path.read_text()))
+            except (OSError, ValueError):  # unreadable: the step's section is left out, as if it never ran
+                continue
+    return kept
+
+
+def files_of(out: Path, name: str) -> list[Path]:
     """Plots and tables a step wrote under ``out`` (its own folder or files named after it)."""
-    folder = out / step.name
+    folder = out / name
     found = sorted(folder.rglob("*")) if folder.is_dir() else []
-    found += sorted(p for p in out.glob(f"{step.name}*") if p.is_file())
+    found += sorted(p for p in out.glob(f"{name}.*") if p.is_file())
+    found += sorted(p for p in out.glob(f"{name}_*") if p.is_file())
     return [p for p in found if p.suffix in (".png", ".csv", ".md", ".json") and p.name != "trials.jsonl"]
 
 
 def report(results: list[dict], out: Path, quick: bool, dataset: Path) -> str:
-    failed = [r["step"].name for r in results if r["status"] != 0]
+    failed = [r["name"] for r in results if r["status"] != 0]
     lines = [f"# ZeroWBC benchmarks ({'quick' if quick else 'full'} mode)", "",
-             f"- date: {datetime.datetime.now(datetime.timezone.utc):%Y-%m-%d %H:%M} UTC",
+             f"- written: {datetime.datetime.now(datetime.timezone.utc):%Y-%m-%d %H:%M} UTC",
              f"- machine: {machine()}", f"- commit: {commit()}", f"- dataset: {dataset}",
              f"- results: {len(results) - len(failed)} of {len(results)} benchmarks ran"
-             + (f"; failed: {', '.join(failed)}" if failed else ""), ""]
+             + (f"; failed: {', '.join(failed)}" if failed else ""),
+             "- each section states when it ran and at which commit (a section is rerun alone with `--only`)", ""]
     for r in results:
-        step = r["step"]
-        lines += [f"## {step.name}", "", f"`{r['command']}`: exit status {r['status']}, {r['seconds']:.0f} s", ""]
+        lines += [f"## {r['name']}", "",
+                  f"`{r['command']}`: exit status {r['status']}, {r['seconds']:.0f} s, finished {r['finished']}"
+                  f" at {r['commit']}", ""]
         if r["status"] != 0:
             tail = "\n".join(r["stderr"].strip().splitlines()[-15:])
             lines += ["```", tail, "```", ""]
         lines += [r["stdout"].strip(), ""]
-        for path in files_of(out, step):
+        for path in files_of(out, r["name"]):
             rel = path.relative_to(out).as_posix()
             lines.append(f"![{rel}]({rel})" if path.suffix == ".png" else f"- [{rel}]({rel})")
         lines.append("")
@@ -185,7 +234,16 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--dataset", default="outputs/egosynth_v1", help="built dataset for the full mode")
     parser.add_argument("--out", default=None, help="default: outputs/benchmarks/all (quick: all_quick)")
     parser.add_argument("--only", nargs="+", choices=[s.name for s in STEPS], help="run only these benchmarks")
+    parser.add_argument("--tracking-runs", help="folder of the tracking ablation's runs (default: OUT/tracking_ablation)")
+    parser.add_argument("--tracking-seed", type=int, default=0, help="seed of those runs")
+    parser.add_argument("--task-train", help="the tracking ablation's training motions (default: built under its folder)")
+    parser.add_argument("--task-heldout", help="its held-out motions (default: built under its folder)")
+    parser.add_argument("--generation-runs", help="folder of the generation ablation's runs "
+                        "(default: OUT/generation_ablation_runs)")
+    parser.add_argument("--generation-seed", type=int, default=0, help="seed of those runs")
     args = parser.parse_args(argv)
+    if (args.task_train is None) != (args.task_heldout is None):
+        parser.error("--task-train and --task-heldout go together")
     out = Path(args.out or ("outputs/benchmarks/all_quick" if args.quick else "outputs/benchmarks/all")).resolve()
     out.mkdir(parents=True, exist_ok=True)
     steps = [s for s in STEPS if not args.only or s.name in args.only]
@@ -196,17 +254,24 @@ def main(argv: list[str] | None = None) -> int:
     elif needs_dataset and not dataset.is_dir():
         print(f"run_all: no dataset at {dataset}; build it (see --help) or pass --dataset", file=sys.stderr)
         return 2
-    results = []
-    for step in steps:
-        print(f"run_all: {step.name} ...", file=sys.stderr, flush=True)
-        result = run_step(step, args.quick, out, dataset)
-        print(f"run_all: {step.name}: exit {result['status']}, {result['seconds']:.0f} s", file=sys.stderr, flush=True)
-        results.append(result)
+    places = {"out": str(out), "dataset": str(dataset),
+              "tracking_runs": args.tracking_runs or f"{out}/tracking_ablation",
+              "generation_runs": args.generation_runs or f"{out}/generation_ablation_runs",
+              "tracking_seed": str(args.tracking_seed), "generation_seed": str(args.generation_seed)}
+    task_sets = ["--motions", args.task_train, "--heldout", args.task_heldout] if args.task_train else []
     from zerowbc_envs.utils.atomic import atomic_write_text
 
-    atomic_write_text(out / "report.md", report(results, out, args.quick, dataset) + "\n")
+    statuses = []
+    for step in steps:
+        print(f"run_all: {step.name} ...", file=sys.stderr, flush=True)
+        result = run_step(step, step_args(step, args.quick, places, task_sets), out)
+        print(f"run_all: {step.name}: exit {result['status']}, {result['seconds']:.0f} s", file=sys.stderr, flush=True)
+        atomic_write_text(out / "results" / f"{step.name}.json", json.dumps(result, indent=1) + "\n")
+        statuses.append(result["status"])
+        # Rewritten after every step, so a long run's report shows what is done so far.
+        atomic_write_text(out / "report.md", report(kept_results(out, STEPS), out, args.quick, dataset) + "\n")
     print(f"run_all: report {out / 'report.md'}", file=sys.stderr)
-    return 0 if all(r["status"] == 0 for r in results) else 1
+    return 0 if all(status == 0 for status in statuses) else 1
 
 
 if __name__ == "__main__":

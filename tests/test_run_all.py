@@ -9,8 +9,6 @@ import pytest
 BENCH = Path(__file__).resolve().parents[1] / "benchmarks"
 
 
-
-
 def test_every_benchmark_script_is_run(load_benchmark):
     run_all = load_benchmark("run_all")
     scripts = {p.name for p in BENCH.glob("*.py")} - {"run_all.py"} - run_all.DEVICE_ONLY
@@ -29,6 +27,41 @@ def test_a_quick_run_reports_the_output_and_the_failures(tmp_path, monkeypatch, 
     monkeypatch.setattr(run_all, "STEPS", (broken,))
     assert run_all.main(["--quick", "--out", str(tmp_path / "b")]) == 1
     assert "failed: broken" in (tmp_path / "b" / "report.md").read_text()
+
+
+def test_a_rerun_of_one_step_keeps_the_other_sections(tmp_path, monkeypatch, load_benchmark):
+    run_all = load_benchmark("run_all")
+    first = run_all.Step("first", "curriculum_sampling.py", (), ("--clips", "200", "--batch", "16"))
+    second = run_all.Step("second", "curriculum_sampling.py", (), ("--clips", "not-a-number",))
+    monkeypatch.setattr(run_all, "STEPS", (first, second))
+    assert run_all.main(["--quick", "--out", str(tmp_path)]) == 1
+    assert "failed: second" in (tmp_path / "report.md").read_text()
+    fixed = run_all.Step("second", "curriculum_sampling.py", (), ("--clips", "300", "--batch", "16"))
+    monkeypatch.setattr(run_all, "STEPS", (first, fixed))
+    assert run_all.main(["--quick", "--only", "second", "--out", str(tmp_path)]) == 0
+    text = (tmp_path / "report.md").read_text()
+    assert "2 of 2 benchmarks ran" in text and "failed" not in text
+    assert text.index("## first") < text.index("## second")  # the steps' order, not the runs' order
+    assert "--clips 300" in text and "--clips 200" in text  # the kept first section and the rerun second
+
+
+def test_the_full_mode_points_the_studies_at_trained_runs(load_benchmark):
+    run_all = load_benchmark("run_all")
+    steps = {s.name: s for s in run_all.STEPS}
+    places = {"out": "/o", "dataset": "/d", "tracking_runs": "runs/t", "generation_runs": "runs/g",
+              "tracking_seed": "0", "generation_seed": "1"}
+    sets = ["--motions", "runs/task_train", "--heldout", "runs/task_heldout"]
+    tracking = run_all.step_args(steps["tracking_ablation"], False, places, sets)
+    assert tracking[:4] == ["--out", "runs/t", "--seed", "0"] and tracking[4:8] == sets
+    assert "{task_sets}" not in run_all.step_args(steps["tracking_ablation"], False, places, [])
+    for name in ("generation_ablation", "generation_ablation_placement"):
+        args = run_all.step_args(steps[name], False, places, sets)
+        assert args[args.index("--runs") + 1] == "runs/g" and args[args.index("--seed") + 1] == "1"
+    tasks = run_all.step_args(steps["tasks"], False, places, sets)
+    assert tasks[tasks.index("--general-policy") + 1] == "runs/t/wo_interact/policy.pt"
+    for step in run_all.STEPS:  # every placeholder is one that main fills
+        for quick in (False, True):
+            assert all("{" not in a for a in run_all.step_args(step, quick, places, sets)), step.name
 
 
 @pytest.mark.slow

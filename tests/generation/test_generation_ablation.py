@@ -52,6 +52,20 @@ def test_every_run_trains_at_its_budget_and_a_second_call_starts_nothing(dataset
     ablation.train_all(runs, runs_dir, str(dataset), jobs=2)
     assert "start" not in capsys.readouterr().out
 
+    # Scoring runs trained with other settings than asked is refused: the table would state the wrong budget.
+    assert ablation.mismatches(runs, runs_dir) == []
+    other_seed = ablation.plan(str(dataset), runs_dir, stage1_steps=2, stage2_epochs=1, ground_epochs=1, seed=5)
+    assert all("seed 0, the plan asks 5" in m for m in ablation.mismatches(other_seed, runs_dir))
+    other_epochs = ablation.plan(str(dataset), runs_dir, stage1_steps=2, stage2_epochs=3, ground_epochs=1)
+    assert {m.split()[0] for m in ablation.mismatches(other_epochs, runs_dir)} == {"all", "text_all", "image_all"}
+    with pytest.raises(SystemExit) as exc:
+        ablation.main(["--dataset", str(dataset), "--runs", str(runs_dir), "--no-train", "--stage1-steps", "2",
+                       "--stage2-epochs", "1", "--ground-epochs", "1", "--seed", "5", "--out", str(tmp_path / "t")])
+    assert exc.value.code == 2 and "holds other runs than planned" in capsys.readouterr().err
+    assert not (tmp_path / "t").exists()
+    (runs_dir / "all" / "checkpoint.safetensors").write_bytes(b"not safetensors")
+    assert "not a readable training checkpoint" in ablation.mismatches(runs, runs_dir)[0]
+
 
 def test_a_table_plans_only_its_runs_and_the_seed_reaches_every_run(dataset, tmp_path, load_benchmark):
     ablation = load_benchmark("generation_ablation")
