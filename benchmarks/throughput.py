@@ -273,6 +273,44 @@ def warp_physics(num_envs: int, steps: int, seed: int, device: str = "cpu", roun
             "control_steps": per_round * rounds}
 
 
+def torch_step_cost(batch_sizes: list[int], seed: int, device: str = "cpu", rounds: int = 5) -> list[dict]:
+    """Milliseconds per batch evaluation (observations, terms, reward, flags, metrics): the numba kernel
+    (one thread) against ``torch_step.evaluate`` on ``device``, interleaved, medians of ``rounds``, on the
+    states of a reset vector env. The outputs are checked equal first."""
+    import torch
+
+    from zerowbc_envs.tasks.tracking import kernel, torch_step
+
+    rows = []
+    for batch in batch_sizes:
+        env = gym.make_vec(TRACKING_ENV_ID, num_envs=batch, vectorization_mode="vector_entry_point")
+        base = env.unwrapped
+        base.reset(seed=seed)
+        obs, out, args = base.core._kernel_buffers(np.zeros(batch, dtype=bool))
+        state, table, cursor, offsets, action, prev, params, _, iconst, fconst = args[:10]
+        on = lambda a: torch.as_tensor(np.ascontiguousarray(a), device=device)  # noqa: E731
+        inputs = (on(state), on(table), on(cursor), offsets, on(action), on(prev), on(params), iconst, fconst)
+        out.fill(0.0)  # the physics flag's column is written by the host after the kernel
+        kernel.evaluate_batch(*args)
+        t_obs, t_out = torch_step.evaluate(*inputs)
+        gap = max(float(np.abs(t_obs.cpu().numpy() - obs).max()), float(np.abs(t_out.cpu().numpy() - out).max()))
+        times: dict[str, list[float]] = {"numba": [], "torch": []}
+        for _ in range(rounds):
+            start = time.perf_counter()
+            kernel.evaluate_batch(*args)
+            times["numba"].append(time.perf_counter() - start)
+            start = time.perf_counter()
+            torch_step.evaluate(*inputs)
+            if device.startswith("cuda"):
+                torch.cuda.synchronize()
+            times["torch"].append(time.perf_counter() - start)
+        env.close()
+        numba_ms, torch_ms = (1e3 * float(np.median(times[k])) for k in ("numba", "torch"))
+        rows.append({"batch": batch, "numba_ms": numba_ms, "torch_ms": torch_ms, "torch_over_numba": torch_ms / numba_ms,
+                     "max_gap": gap})
+    return rows
+
+
 def typical_scene():
     """Props around the origin as the egocentric dataset places them: a sofa behind, a chair to the
     side, a box and a ball ahead (near enough that some clips touch them)."""
@@ -346,6 +384,9 @@ def main() -> None:
     parser.add_argument("--warp", action="store_true", help="also compare the MuJoCo Warp physics with C MuJoCo's")
     parser.add_argument("--warp-batch", type=int, default=32, help="batch size of the warp comparison")
     parser.add_argument("--warp-device", type=str, default="cpu", help="warp device: cpu, cuda or cuda:N")
+    parser.add_argument("--torch-step", type=int, nargs="*", metavar="BATCH",
+                        help="also time the kernel's evaluation on torch (torch_step) against numba at these batches")
+    parser.add_argument("--torch-device", type=str, default="cpu", help="torch device of --torch-step")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--csv", type=str, default=None)
     args = parser.parse_args()
@@ -400,6 +441,14 @@ def main() -> None:
               f"interleaved rounds): C MuJoCo ({warp['c_threads']} threads) {warp['c_steps_per_s']:.0f} env steps/s, "
               f"MuJoCo Warp on {args.warp_device} {warp['warp_steps_per_s']:.0f} env steps/s, warp / C = "
               f"{warp['warp_over_c']:.4f}; largest qpos gap after a round {warp['qpos_gap']:.1e}")
+    if args.torch_step is not None:
+        print(f"\nthe step kernel's evaluation, numba (1 thread) against torch_step on {args.torch_device} "
+              "(medians of 5 interleaved rounds):\n")
+        print("| envs | numba, ms | torch, ms | torch / numba | largest output gap |")
+        print("|---:|---:|---:|---:|---:|")
+        for row in torch_step_cost(args.torch_step or [8, 256, 1024], args.seed, args.torch_device):
+            print(f"| {row['batch']} | {row['numba_ms']:.2f} | {row['torch_ms']:.1f} | {row['torch_over_numba']:.1f} | "
+                  f"{row['max_gap']:.1e} |")
     if args.csv:
         with open(args.csv, "w", newline="") as handle:
             writer = csv.DictWriter(handle, fieldnames=list(rows[-1]))

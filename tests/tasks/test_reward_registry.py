@@ -32,7 +32,9 @@ SCRIPT = '''
 import json, sys
 import numpy as np
 import gymnasium as gym
+import torch
 import zerowbc_envs
+from zerowbc_envs.tasks.tracking import torch_step
 from zerowbc_envs.tasks.tracking.config import INTERACTIVE_TERMS, RewardConfig, RewardTerm, TrackingEnvConfig
 from zerowbc_envs.tasks.tracking.reference import REF_COLUMNS
 from zerowbc_envs.tasks.tracking.rewards import KERNEL_TERMS
@@ -51,9 +53,16 @@ for with_term in (True, False):
         ref = core.bank.table[min(core.row_start[0] + core.frame[0], core.last_row[0])]
         pelvis = env.data.body("pelvis").xpos
         by_hand = (pelvis[2] - ref[REF_COLUMNS["body_pos_w"]][2]) ** 2
+        # The same state on the torch path (torch_step): the new term is there too, not written again.
+        _, _, args = core._kernel_buffers(np.zeros(1, dtype=bool))
+        state, table, cursor, offsets, act, prev, params, _, iconst, fconst = args[:10]
+        t = lambda a: torch.from_numpy(np.ascontiguousarray(a))
+        _, out = torch_step.evaluate(t(state), t(table), t(cursor), offsets, t(act), t(prev), t(params), iconst, fconst)
+        on_torch = out[0, core.output_layout["terms"]][KERNEL_TERMS.index("pelvis_height")] if with_term else np.nan
         results["steps"].append({"with": with_term, "reward": float(reward), "by_hand": float(by_hand),
                                  "term": float(info["reward_terms"].get("pelvis_height", np.nan)),
-                                 "dt": config.control_dt})
+                                 "dt": config.control_dt, "torch": float(on_torch),
+                                 "torch_reward": float(out[0, core.output_layout["reward"].start])})
 json.dump(results, sys.stdout)
 '''
 
@@ -75,7 +84,8 @@ def test_an_undeclared_term_in_the_config_is_refused_with_the_known_names():
                                  pytest.param(True, id="compiled", marks=pytest.mark.slow)])
 def test_adding_a_term_takes_one_function_and_one_config_entry(tmp_path, jit):
     """A copy of the package with one function added to rewards.py; the env gains the term's column,
-    its info entry and its weighted share of the reward, and the value matches a hand computation.
+    its info entry and its weighted share of the reward, and the value matches a hand computation;
+    the torch path (``torch_step``) gives the same value and reward.
 
     ``interpreted`` runs numba's functions as Python (NUMBA_DISABLE_JIT) to stay fast; ``compiled``
     compiles the kernel with the new term from scratch (about 40 s).
@@ -100,6 +110,8 @@ def test_adding_a_term_takes_one_function_and_one_config_entry(tmp_path, jit):
     for a, b in zip(with_term, without):
         assert a["term"] == pytest.approx(a["by_hand"], rel=1e-9, abs=1e-12)
         assert a["term"] > 0
+        assert a["torch"] == pytest.approx(a["term"], rel=1e-12, abs=1e-15)
+        assert a["torch_reward"] == pytest.approx(a["reward"], rel=1e-12, abs=1e-15)
         # Same seed and actions: the only difference in reward is the new term's weighted value.
         assert a["reward"] - b["reward"] == pytest.approx(-2.0 * a["dt"] * a["term"], rel=1e-6, abs=1e-12)
 

@@ -8,6 +8,7 @@ functions of :mod:`observations`, :mod:`rewards` and :mod:`terminations`.
 from __future__ import annotations
 
 import os
+from collections import namedtuple
 from dataclasses import dataclass
 
 import numba
@@ -179,24 +180,29 @@ def prepare_step(action, bound, default_joint_pos, scale, actuator_cols, active,
     return -1
 
 
-@jr.jit
-def evaluate_range(lo, hi, state, table, cursor, offsets, action, prev_action, params, active, iconst, fconst,
-                   obs_out, out, metric_sums):
-    """Observations, reward terms, reward, termination flags and metrics of environments lo..hi-1.
+# The packed constants, unpacked once per call (views into iconst/fconst); shared by every environment.
+Constants = namedtuple("Constants", (
+    "n_contact", "n_undesired", "n_current", "n_short", "include_current", "include_long", "include_interaction",
+    "terminate", "max_steps", "clip_negative", "n_prop_contact", "i_root_qpos", "i_root_qvel", "i_joint_qpos",
+    "i_joint_qvel", "i_body_pos", "i_body_quat", "i_body_linvel", "i_body_angvel", "i_contact", "undesired", "feet",
+    "inter", "prop_contacts", "default_joint_pos", "soft_limits", "sigmas", "weights", "enabled", "thresholds",
+    "contact_threshold",
+))
+# One environment's intermediate arrays: preallocated per thread on the C path, batched on torch.
+Workspace = namedtuple("Workspace", (
+    "root_qpos", "root_qvel", "joint_pos", "joint_vel", "body_pos", "body_quat", "body_vel", "body_ang", "contact",
+    "contact_other", "ang_w", "lin_b", "anchor_rel", "scratch",
+))
+WORKSPACE_SHAPES = {"root_qpos": (7,), "root_qvel": (6,), "joint_pos": (N_J,), "joint_vel": (N_J,),
+                    "body_pos": (N_B, 3), "body_quat": (N_B, 4), "body_vel": (N_B, 3), "body_ang": (N_B, 3),
+                    "contact": ("n_contact", 3), "contact_other": ("n_contact", 3), "ang_w": (3,), "lin_b": (3,),
+                    "anchor_rel": (N_ANCHOR_REL,), "scratch": (16,)}
 
-    ``cursor`` (B, 4) = (first table row of the clip, last table row, frame, episode step). The
-    reference rows of environment b are ``table[min(first + frame + offsets, last)]``: offset 0 first
-    (the current frame, for rewards and failures), then the command frames. ``iconst``/``fconst``
-    are built by :func:`pack_int_constants` / :func:`pack_float_constants`; ``obs_out`` (float32: policy |
-    critic) and ``out`` (float64: terms | metrics | reward | flags) are laid out by :func:`output_layout`. ``metric_sums`` accumulates the metrics of ``active`` environments.
-    """
-    n_cmd = offsets.shape[0] - 1
+
+@jr.jit
+def unpack_constants(iconst, fconst) -> Constants:
+    """The fields of :func:`pack_int_constants` / :func:`pack_float_constants`, by name."""
     n_contact, n_undesired = iconst[H_N_CONTACT], iconst[H_N_UNDESIRED]
-    n_current, n_short = iconst[H_N_CURRENT], iconst[H_N_SHORT]
-    include_current, include_long = iconst[H_INC_CURRENT] != 0, iconst[H_INC_LONG] != 0
-    include_interaction, terminate = iconst[H_INC_INTER] != 0, iconst[H_TERMINATE] != 0
-    max_steps = iconst[H_MAX_STEPS]
-    clip_negative = iconst[H_CLIP_NEGATIVE] != 0
     n_prop_contact = iconst[H_N_PROP_CONTACT]
     o = N_HEADER
     i_root_qpos = iconst[o:o + 7]
@@ -236,8 +242,32 @@ def evaluate_range(lo, hi, state, table, cursor, offsets, action, prev_action, p
     enabled = fconst[f:f + N_TERMS]
     f += N_TERMS
     thresholds = fconst[f:f + term.KERNEL_FAILURES]
-    contact_threshold = fconst[f + term.KERNEL_FAILURES]
+    return Constants(n_contact, n_undesired, iconst[H_N_CURRENT], iconst[H_N_SHORT], iconst[H_INC_CURRENT] != 0,
+                     iconst[H_INC_LONG] != 0, iconst[H_INC_INTER] != 0, iconst[H_TERMINATE] != 0,
+                     iconst[H_MAX_STEPS], iconst[H_CLIP_NEGATIVE] != 0, n_prop_contact, i_root_qpos, i_root_qvel,
+                     i_joint_qpos, i_joint_qvel, i_body_pos, i_body_quat, i_body_linvel, i_body_angvel, i_contact,
+                     undesired, feet, inter, prop_contacts, default_joint_pos, soft_limits, sigmas, weights, enabled,
+                     thresholds, fconst[f + term.KERNEL_FAILURES])
 
+
+@jr.jit
+def new_workspace(n_contact: int) -> Workspace:
+    return Workspace(np.empty(7), np.empty(6), np.empty(N_J), np.empty(N_J), np.empty((N_B, 3)), np.empty((N_B, 4)),
+                     np.empty((N_B, 3)), np.empty((N_B, 3)), np.empty((n_contact, 3)), np.empty((n_contact, 3)),
+                     np.empty(3), np.empty(3), np.empty(N_ANCHOR_REL), np.empty(16))
+
+
+@numba.njit(cache=True, nogil=True, inline="always")  # inlined into the loop: its tuples of arrays are not passed
+def evaluate_env(s, table, cursor, offsets, action, prev_action, params, c: Constants, w: Workspace, obs_row, row):
+    """Observations, reward terms, reward, termination flags and metrics of one environment.
+
+    ``s`` is its state row, ``cursor`` its (first table row of the clip, last table row, frame, episode
+    step); its reference rows are ``table[min(first + frame + offsets, last)]``: offset 0 first (the
+    current frame, for rewards and failures), then the command frames. ``obs_row`` (policy | critic)
+    and ``row`` (terms | metrics | reward | flags) are laid out by :func:`output_layout`. The same
+    source runs batched on torch (:mod:`torch_step`): it branches on the constants only.
+    """
+    n_cmd = offsets.shape[0] - 1
     policy_dim = obs.PROPRIO_DIM + n_cmd * obs.TARGET_DIM
     critic_dim = policy_dim + obs.CRITIC_EXTRA_DIM
     c_terms = 0
@@ -245,99 +275,97 @@ def evaluate_range(lo, hi, state, table, cursor, offsets, action, prev_action, p
     c_reward = c_metrics + 5
     c_flags = c_reward + 1
     command_dim = n_cmd * obs.TARGET_DIM
-    root_qpos = np.empty(7)
-    root_qvel = np.empty(6)
-    joint_pos = np.empty(N_J)
-    joint_vel = np.empty(N_J)
-    body_pos = np.empty((N_B, 3))
-    body_quat = np.empty((N_B, 4))
-    body_vel = np.empty((N_B, 3))
-    body_ang = np.empty((N_B, 3))
-    contact = np.empty((n_contact, 3))
-    contact_other = np.empty((n_contact, 3))  # net force less the task's prop contacts
-    ang_w = np.empty(3)
-    lin_b = np.empty(3)
-    anchor_rel = np.empty(N_ANCHOR_REL)  # robot pos (3N), robot ori (6N), reference pos (3N), reference ori (6N)
+    _gather(s, c.i_root_qpos, w.root_qpos)
+    _gather(s, c.i_root_qvel, w.root_qvel)
+    _gather(s, c.i_joint_qpos, w.joint_pos)
+    _gather(s, c.i_joint_qvel, w.joint_vel)
+    _gather(s, c.i_body_pos, w.body_pos)
+    _gather(s, c.i_body_quat, w.body_quat)
+    _gather(s, c.i_body_linvel, w.body_vel)
+    _gather(s, c.i_body_angvel, w.body_ang)
+    _gather(s, c.i_contact, w.contact)
+    scratch = w.scratch
+    root_qpos, root_qvel = w.root_qpos, w.root_qvel
+    root_pos, root_quat = root_qpos[0:3], root_qpos[3:7]
+    first, last, frame, step = cursor[0], cursor[1], cursor[2], cursor[3]
+    ref = table[min(first + frame, last)]
+    yaw = jr.yaw_of(root_quat)
+    policy = obs_row[0:policy_dim]
+    for k in range(n_cmd):
+        target = policy[k * obs.TARGET_DIM:(k + 1) * obs.TARGET_DIM]
+        zeroed = (k < c.n_current and not c.include_current) or (k >= c.n_current + c.n_short and not c.include_long)
+        if zeroed:
+            target[:] = 0.0
+        else:
+            obs.write_target(table[min(first + frame + offsets[1 + k], last)], root_pos, yaw,
+                             c.include_interaction, target, scratch)
+    obs.write_proprioception(root_quat, ref[REF_COLUMNS_ROOT_QUAT:REF_COLUMNS_ROOT_QUAT + 4], root_qvel[3:6],
+                             w.joint_pos, c.default_joint_pos, w.joint_vel, action, policy[command_dim:], scratch)
+
+    anchor_rel = w.anchor_rel
     a_pos = anchor_rel[_A_POS[0]:_A_POS[1]]
     a_ori = anchor_rel[_A_ORI[0]:_A_ORI[1]]
     a_ref_pos = anchor_rel[_A_REF_POS[0]:_A_REF_POS[1]]
     a_ref_ori = anchor_rel[_A_REF_ORI[0]:_A_REF_ORI[1]]
-    scratch = np.empty(16)
+    obs.write_bodies_in_anchor(w.body_pos, w.body_quat, rew.ANCHOR, a_pos, a_ori, scratch)
+    ref_pos, ref_quat = obs.reference_body_arrays(ref)
+    obs.write_bodies_in_anchor(ref_pos, ref_quat, rew.ANCHOR, a_ref_pos, a_ref_ori, scratch)
+    critic = obs_row[policy_dim:policy_dim + critic_dim]
+    critic[:policy_dim] = policy
+    extra = critic[policy_dim:]
+    jr.rotate(root_quat, root_qvel[0:3], w.lin_b, True)
+    extra[_X_LIN:_X_LIN + 3] = w.lin_b
+    extra[_X_HEIGHT] = root_pos[2]
+    extra[_X_ANCHOR:_X_ANCHOR + N_ANCHOR_REL] = anchor_rel
+    for foot in range(2):
+        extra[_X_FEET + 3 * foot:_X_FEET + 3 * foot + 3] = w.contact[c.feet[foot]]
+    extra[_X_PARAMS:_X_PARAMS + params.shape[0]] = params
+
+    jr.rotate(root_quat, root_qvel[3:6], w.ang_w, False)
+    if c.n_prop_contact > 0:
+        rew.remove_prop_contacts(w.contact, s, c.prop_contacts, w.contact_other)
+    else:
+        w.contact_other[:] = w.contact
+    inputs = TermInputs(w.body_pos, w.body_quat, w.body_vel, w.body_ang, w.ang_w, w.joint_pos, w.joint_vel, ref,
+                        a_pos, a_ori, a_ref_pos, a_ref_ori, action, prev_action, c.soft_limits,
+                        w.contact_other, c.undesired, c.contact_threshold, scratch)
+    terms = row[c_terms:c_terms + N_TERMS]
+    rew.evaluate_terms(inputs, c.enabled, c.sigmas, terms)
+    reward = 0.0
+    for t in range(N_TERMS):
+        reward += c.weights[t] * terms[t]
+    row[c_reward] = max(reward, 0.0) if c.clip_negative else reward
+
+    flags = row[c_flags:c_flags + N_FLAGS]
+    failures = flags[F_FAILURES:F_FAILURES + term.KERNEL_FAILURES]
+    if c.terminate:
+        terminated = term.evaluate_failures(inputs, c.thresholds, failures)
+    else:
+        terminated = False
+        failures[:] = 0.0
+    clip_end = first + frame >= last
+    time_limit = step >= c.max_steps
+    flags[F_TERMINATED] = terminated
+    flags[F_TRUNCATED] = (clip_end | time_limit) & (terminated ^ True)  # no `or`/`not`: the torch path maps this
+    flags[F_CLIP_END], flags[F_TIME_LIMIT] = clip_end, time_limit
+
+    _metrics(w.body_pos, w.joint_pos, w.joint_vel, w.body_vel, ref, c.inter, row[c_metrics:c_metrics + 5])
+
+
+@jr.jit
+def evaluate_range(lo, hi, state, table, cursor, offsets, action, prev_action, params, active, iconst, fconst,
+                   obs_out, out, metric_sums):
+    """:func:`evaluate_env` for environments lo..hi-1 (``cursor`` (B, 4), ``obs_out`` float32, ``out`` float64);
+    ``metric_sums`` accumulates the metrics of ``active`` environments."""
+    c = unpack_constants(iconst, fconst)
+    w = new_workspace(c.n_contact)
+    c_metrics = N_TERMS
     for b in range(lo, hi):
-        s = state[b]
-        _gather(s, i_root_qpos, root_qpos)
-        _gather(s, i_root_qvel, root_qvel)
-        _gather(s, i_joint_qpos, joint_pos)
-        _gather(s, i_joint_qvel, joint_vel)
-        _gather(s, i_body_pos, body_pos)
-        _gather(s, i_body_quat, body_quat)
-        _gather(s, i_body_linvel, body_vel)
-        _gather(s, i_body_angvel, body_ang)
-        _gather(s, i_contact, contact)
-        root_pos, root_quat = root_qpos[0:3], root_qpos[3:7]
-        first, last, frame, step = cursor[b, 0], cursor[b, 1], cursor[b, 2], cursor[b, 3]
-        ref = table[min(first + frame, last)]
-        yaw = jr.yaw_of(root_quat)
-        row = out[b]
-        policy = obs_out[b, 0:policy_dim]
-        for k in range(n_cmd):
-            target = policy[k * obs.TARGET_DIM:(k + 1) * obs.TARGET_DIM]
-            zeroed = (k < n_current and not include_current) or (k >= n_current + n_short and not include_long)
-            if zeroed:
-                target[:] = 0.0
-            else:
-                obs.write_target(table[min(first + frame + offsets[1 + k], last)], root_pos, yaw,
-                                 include_interaction, target, scratch)
-        obs.write_proprioception(root_quat, ref[REF_COLUMNS_ROOT_QUAT:REF_COLUMNS_ROOT_QUAT + 4], root_qvel[3:6],
-                                 joint_pos, default_joint_pos, joint_vel, action[b], policy[command_dim:], scratch)
-
-        obs.write_bodies_in_anchor(body_pos, body_quat, rew.ANCHOR, a_pos, a_ori, scratch)
-        ref_pos, ref_quat = obs.reference_body_arrays(ref)
-        obs.write_bodies_in_anchor(ref_pos, ref_quat, rew.ANCHOR, a_ref_pos, a_ref_ori, scratch)
-        critic = obs_out[b, policy_dim:policy_dim + critic_dim]
-        critic[:policy_dim] = policy
-        extra = critic[policy_dim:]
-        jr.rotate(root_quat, root_qvel[0:3], lin_b, True)
-        extra[_X_LIN:_X_LIN + 3] = lin_b
-        extra[_X_HEIGHT] = root_pos[2]
-        extra[_X_ANCHOR:_X_ANCHOR + N_ANCHOR_REL] = anchor_rel
-        for foot in range(2):
-            extra[_X_FEET + 3 * foot:_X_FEET + 3 * foot + 3] = contact[feet[foot]]
-        extra[_X_PARAMS:_X_PARAMS + params.shape[1]] = params[b]
-
-        jr.rotate(root_quat, root_qvel[3:6], ang_w, False)
-        if n_prop_contact > 0:
-            rew.remove_prop_contacts(contact, s, prop_contacts, contact_other)
-        else:
-            contact_other[:] = contact
-        inputs = TermInputs(body_pos, body_quat, body_vel, body_ang, ang_w, joint_pos, joint_vel, ref,
-                            a_pos, a_ori, a_ref_pos, a_ref_ori, action[b], prev_action[b], soft_limits,
-                            contact_other, undesired, contact_threshold, scratch)
-        terms = row[c_terms:c_terms + N_TERMS]
-        rew.evaluate_terms(inputs, enabled, sigmas, terms)
-        reward = 0.0
-        for t in range(N_TERMS):
-            reward += weights[t] * terms[t]
-        row[c_reward] = max(reward, 0.0) if clip_negative else reward
-
-        flags = row[c_flags:c_flags + N_FLAGS]
-        failures = flags[F_FAILURES:F_FAILURES + term.KERNEL_FAILURES]
-        if terminate:
-            terminated = term.evaluate_failures(inputs, thresholds, failures)
-        else:
-            terminated = False
-            failures[:] = 0.0
-        clip_end = first + frame >= last
-        time_limit = step >= max_steps
-        flags[F_TERMINATED] = terminated
-        flags[F_TRUNCATED] = (clip_end or time_limit) and not terminated
-        flags[F_CLIP_END], flags[F_TIME_LIMIT] = clip_end, time_limit
-
-        metrics = row[c_metrics:c_metrics + 5]
-        _metrics(body_pos, joint_pos, joint_vel, body_vel, ref, inter, metrics)
+        evaluate_env(state[b], table, cursor[b], offsets, action[b], prev_action[b], params[b], c, w, obs_out[b],
+                     out[b])
         if active[b]:
             for m in range(5):
-                metric_sums[b, m] += metrics[m]
+                metric_sums[b, m] += out[b, c_metrics + m]
 
 
 @jr.jit

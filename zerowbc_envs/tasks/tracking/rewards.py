@@ -4,7 +4,8 @@ Kernel terms are exp(-err^2 / sigma^2) with err^2 the mean over the bodies (or j
 of the squared error. Interaction terms compare world-frame quantities of the robot
 with the human-derived targets g_inter (DESIGN.md); the general (BeyondMimic) terms
 compare anchor-relative bodies. Penalties return counts or norms; their (negative)
-weights come from the config. Every function handles one environment (numba).
+weights come from the config. Every function handles one environment (numba); the same source
+runs batched on torch (:mod:`torch_terms`), so a term does not branch on a value.
 """
 
 from __future__ import annotations
@@ -194,9 +195,8 @@ def action_rate(x: TermInputs) -> float:
 def joint_limit(x: TermInputs) -> float:
     """Number of joints outside their soft limits."""
     count = 0.0
-    for j in range(x.joint_pos.shape[0]):
-        if x.joint_pos[j] < x.soft_limits[j, 0] or x.joint_pos[j] > x.soft_limits[j, 1]:
-            count += 1.0
+    for j in range(x.joint_pos.shape[0]):  # no branch on a value: the torch path maps this over the batch
+        count += 1.0 * ((x.joint_pos[j] < x.soft_limits[j, 0]) | (x.joint_pos[j] > x.soft_limits[j, 1]))
     return count
 
 
@@ -207,8 +207,7 @@ def undesired_contacts(x: TermInputs) -> float:
     threshold_sq = x.contact_threshold * x.contact_threshold
     for i in x.undesired:
         f = x.contact_force[i]
-        if f[0] * f[0] + f[1] * f[1] + f[2] * f[2] > threshold_sq:
-            count += 1.0
+        count += 1.0 * (f[0] * f[0] + f[1] * f[1] + f[2] * f[2] > threshold_sq)
     return count
 
 

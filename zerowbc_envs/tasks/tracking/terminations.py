@@ -92,7 +92,7 @@ def evaluate_failures(x: TermInputs, thresholds: np.ndarray, out: np.ndarray) ->
     for function in literal_unroll(_FUNCTIONS):
         fired = function(x) > thresholds[i]
         out[i] = fired
-        failed = failed or fired
+        failed = failed | fired  # no `or`: the torch path maps this over the batch
         i += 1
     return failed
 

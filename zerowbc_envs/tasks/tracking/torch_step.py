@@ -1,0 +1,56 @@
+"""The step kernel's evaluation on a torch device: observations, reward terms, reward, flags and metrics
+of a batch, from the kernel's own source.
+
+:func:`kernel.evaluate_env` (one environment, numba) is mapped over the batch with ``torch.vmap``
+after :func:`~zerowbc_envs.utils.torch_translate.torch_version` re-binds it, and every term and
+helper it calls, to torch. Nothing is written twice: a reward term, failure or observation added to
+the numba kernel exists here too, and the state can stay on the device it was stepped on (the warp
+backend's :meth:`~zerowbc_envs.tasks.tracking.warp_physics.WarpPhysics.device_state`). The outputs
+are laid out as the kernel's (:func:`kernel.output_layout`).
+
+This is the batch evaluation only: applying actions, resets and the curriculum's sampling still
+run on the host.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from zerowbc_envs.tasks.tracking import kernel
+from zerowbc_envs.utils.torch_translate import torch_version
+
+
+def workspace(batch: int, n_contact: int, dtype: torch.dtype, device: torch.device) -> kernel.Workspace:
+    """Zeroed per-environment work arrays for ``batch`` environments (the kernel's thread buffers, batched)."""
+    shapes = {name: tuple(n_contact if d == "n_contact" else d for d in shape)
+              for name, shape in kernel.WORKSPACE_SHAPES.items()}
+    return kernel.Workspace(*(torch.zeros((batch, *shapes[name]), dtype=dtype, device=device)
+                              for name in kernel.Workspace._fields))
+
+
+def evaluate(state: torch.Tensor, table: torch.Tensor, cursor: torch.Tensor, offsets: np.ndarray,
+             action: torch.Tensor, prev_action: torch.Tensor, params: torch.Tensor, iconst: np.ndarray,
+             fconst: np.ndarray, obs_dtype: torch.dtype = torch.float32) -> tuple[torch.Tensor, torch.Tensor]:
+    """``(obs, out)`` for every environment, as :func:`kernel.evaluate_range` writes ``obs_out`` and ``out``.
+
+    Batched tensors: ``state`` (B, S) rows [qpos | qvel | sensordata], ``cursor`` (B, 4) int64, ``action``,
+    ``prev_action`` (B, 29), ``params`` (B, P). Shared: ``table`` (T, R) on the same device, ``offsets``,
+    ``iconst`` and ``fconst`` (the kernel's packed constants, host arrays). Computed in ``state``'s dtype;
+    ``obs`` in ``obs_dtype`` (the kernel's float32), ``out`` in ``state``'s dtype.
+    """
+    constants = kernel.unpack_constants(iconst, fconst)
+    batch, dtype, device = state.shape[0], state.dtype, state.device
+    n_cmd = offsets.shape[0] - 1
+    policy_dim = kernel.obs.PROPRIO_DIM + n_cmd * kernel.obs.TARGET_DIM
+    layout = kernel.output_layout(policy_dim, policy_dim + kernel.obs.CRITIC_EXTRA_DIM)
+    obs = torch.zeros((batch, layout["critic"].stop), dtype=obs_dtype, device=device)
+    out = torch.zeros((batch, layout["flags"].stop), dtype=dtype, device=device)
+    work = workspace(batch, int(constants.n_contact), dtype, device)
+    one = torch_version(kernel.evaluate_env)
+
+    def step(s, c, a, pa, p, w, o, r):
+        one(s, table, c, offsets, a, pa, p, constants, w, o, r)
+        return o, r
+
+    return torch.vmap(step)(state, cursor, action, prev_action, params, work, obs, out)
