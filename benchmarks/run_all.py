@@ -103,6 +103,12 @@ STEPS: tuple[Step, ...] = (
           "--stage2-epochs", "1", "--ground-epochs", "1", "--evaluator", "checkpoints/evaluator_placement_cpu",
           "--per-set", "64", "--repetitions", "2",
           "--out", "{out}/generation_ablation_placement")),
+    # The curves of both studies' runs and of the shipped models: the report's plots.
+    Step("training_curves", "training_curves.py",
+         ("--tracking-runs", "{tracking_runs}", "--generation-runs", "{generation_runs}", "--out",
+          "{out}/training_curves"),
+         ("--tracking-runs", "{out}/tracking_ablation", "--generation-runs", "{out}/generation_ablation_runs",
+          "--out", "{out}/training_curves")),
     Step("generation_latency", "generation_latency.py", ("--dataset", "{dataset}"),
          ("--dataset", "{dataset}", "--repeats", "2")),
     Step("moved_object", "generation_moved_object.py", ("--dataset", "{dataset}"),

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import pytest
@@ -67,3 +68,23 @@ def test_the_full_mode_points_the_studies_at_trained_runs(load_benchmark):
 @pytest.mark.slow
 def test_the_quick_mode_runs_every_benchmark(tmp_path, load_benchmark):
     assert load_benchmark("run_all").main(["--quick", "--out", str(tmp_path)]) == 0
+
+
+def test_training_curves_plot_the_runs_and_refuse_what_is_not_a_study(tmp_path, capsys, load_benchmark):
+    curves = load_benchmark("training_curves")
+    runs = tmp_path / "runs"
+    for name, loss in (("a", 2.0), ("b", 1.0)):
+        (runs / name).mkdir(parents=True)
+        train = [{"step": i, "loss": loss + 1.0 / i, "seconds": 0.5} for i in range(1, 81)]
+        (runs / name / "history.json").write_text(json.dumps({"train": train}))
+    (runs / "not_a_run").mkdir()
+    assert curves.main(["--generation-runs", str(runs), "--shipped", str(tmp_path / "none"),
+                        "--out", str(tmp_path / "out")]) == 0
+    text = capsys.readouterr().out
+    assert "| a | 80 |" in text and "| b | 80 |" in text and "not_a_run" not in text
+    assert "| 0.7 |" in text  # 80 steps x 0.5 s
+    assert (tmp_path / "out" / "generation.png").stat().st_size > 1000
+    for bad in (["--generation-runs", str(tmp_path / "missing")], ["--tracking-runs", str(runs)]):
+        with pytest.raises(SystemExit) as exc:
+            curves.main([*bad, "--out", str(tmp_path / "o2")])
+        assert exc.value.code == 2 and capsys.readouterr().err.count("\n") == 1
