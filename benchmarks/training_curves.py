@@ -117,18 +117,19 @@ def main(argv: list[str] | None = None) -> int:
         if folder is not None and not folder.is_dir():
             parser.exit(2, f"training_curves: --{name.replace('_', '-')} {folder} is not a folder\n")
     args.out.mkdir(parents=True, exist_ok=True)
-    if args.tracking_runs is not None:
-        runs = tracker_runs(args.tracking_runs)
+    studies = (("tracking_runs", tracker_runs, tracking_figure, "tracking.png", "tracker runs (no checkpoint.pt)",
+                "Tracker runs in {} (last 25-iteration means)"),
+               ("generation_runs", generation_runs, generation_figure, "generation.png",
+                "generation runs (no history.json)", "Generation runs in {}"))
+    for name, find, draw, png, missing, title in studies:
+        folder = getattr(args, name)
+        if folder is None:
+            continue
+        runs = find(folder)
         if not runs:
-            parser.exit(2, f"training_curves: {args.tracking_runs} holds no tracker runs (no checkpoint.pt)\n")
-        table = tracking_figure(runs, args.out / "tracking.png")
-        print(f"### Tracker runs in {args.tracking_runs} (last 25-iteration means)\n\n" + "\n".join(table) + "\n")
-    if args.generation_runs is not None:
-        runs = generation_runs(args.generation_runs)
-        if not runs:
-            parser.exit(2, f"training_curves: {args.generation_runs} holds no generation runs (no history.json)\n")
-        table = generation_figure(runs, args.out / "generation.png")
-        print(f"### Generation runs in {args.generation_runs}\n\n" + "\n".join(table) + "\n")
+            parser.exit(2, f"training_curves: {folder} holds no {missing}\n")
+        table = draw(runs, args.out / png)
+        print(f"### {title.format(folder)}\n\n" + "\n".join(table) + "\n")
     copied = []
     for curve in sorted(args.shipped.glob("*/curve*.png")) if args.shipped.is_dir() else []:
         target = args.out / "shipped" / f"{curve.parent.name}_{curve.name}"
