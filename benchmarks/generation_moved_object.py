@@ -46,14 +46,16 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--dataset", required=True)
     parser.add_argument("--generator", default="checkpoints/generator_tiny_cpu")
     parser.add_argument("--task", default="sit")
-    parser.add_argument("--samples", type=int, default=32)
+    parser.add_argument("--samples", type=int, default=32, help="test samples of the task (0: all)")
     parser.add_argument("--shift", type=float, default=1.0, help="metres, sideways (towards the image's centre)")
     args = parser.parse_args(argv)
     torch.set_num_threads(1)
 
     generator = read_input("--generator", lambda: load_generator(args.generator))
     table = read_input("--dataset", lambda: read_split(args.dataset, "test", sources=["ego_interaction"]))
-    rows = [table[i] for i in range(len(table)) if table[i]["task"] == args.task][: args.samples]
+    if args.samples < 0:
+        raise CLIError(f"--samples must be >= 0 (0: all), got {args.samples}")
+    rows = [table[i] for i in range(len(table)) if table[i]["task"] == args.task][: args.samples or None]
     if not rows:
         raise CLIError(f"{args.dataset}: no {args.task!r} samples in the test split")
     height, width = np.asarray(rows[0]["image"]).shape[:2]
@@ -79,14 +81,19 @@ def main(argv: list[str] | None = None) -> int:
             gaps_new.append(np.linalg.norm(ends[1] - new))
             followed.append(float((ends[1] - ends[0]) @ shift / np.linalg.norm(shift)))
             kept += 1
-    print(f"{args.generator}: {kept} '{args.task}' test samples, object moved {args.shift:.2f} m sideways\n")
-    print("| measure | mean | std |\n|---|---:|---:|")
-    print(f"| end of the motion from the moved image to the OLD target (m) | {np.mean(gaps_old):.3f} | "
-          f"{np.std(gaps_old):.3f} |")
-    print(f"| end of the motion from the moved image to the NEW target (m) | {np.mean(gaps_new):.3f} | "
-          f"{np.std(gaps_new):.3f} |")
-    print(f"| end point moved along the shift between the two images (m; {args.shift:.2f} = followed) | "
-          f"{np.mean(followed):.3f} | {np.std(followed):.3f} |")
+    nearer = np.asarray(gaps_old) - np.asarray(gaps_new)
+    print(f"{args.generator}: {kept} '{args.task}' test samples, object moved {args.shift:.2f} m sideways; "
+          f"95 % interval of the mean: 1.96 std / sqrt(n)\n")
+    print("| measure | mean | 95 % interval | std |\n|---|---:|---:|---:|")
+    for label, values in (("end of the motion from the moved image to the OLD target (m)", gaps_old),
+                          ("end of the motion from the moved image to the NEW target (m)", gaps_new),
+                          ("nearer the new target than the old (m; per sample, old gap - new gap)", nearer),
+                          (f"end point moved along the shift between the two images (m; {args.shift:.2f} = followed)",
+                           followed)):
+        values = np.asarray(values)
+        half = 1.96 * values.std(ddof=1) / np.sqrt(len(values)) if len(values) > 1 else float("nan")
+        print(f"| {label} | {values.mean():.3f} | ± {half:.3f} | {values.std():.3f} |")
+    print(f"\nsamples whose motion ends nearer the new target than the old: {int((nearer > 0).sum())} of {kept}")
     return 0
 
 

@@ -111,7 +111,7 @@ STEPS: tuple[Step, ...] = (
           "--out", "{out}/training_curves")),
     Step("generation_latency", "generation_latency.py", ("--dataset", "{dataset}"),
          ("--dataset", "{dataset}", "--repeats", "2")),
-    Step("moved_object", "generation_moved_object.py", ("--dataset", "{dataset}"),
+    Step("moved_object", "generation_moved_object.py", ("--dataset", "{dataset}", "--samples", "0"),
          ("--dataset", "{dataset}", "--samples", "2")),
     Step("generation_probe", "generation_probe.py",
          ("--dataset", "{dataset}", "--generator", "tiny=checkpoints/generator_tiny_cpu", "--out", "{out}/generation_probe"),

@@ -30,11 +30,16 @@ import torch
 from numba.core.registry import CPUDispatcher
 
 
+def _as_like(value, like: torch.Tensor) -> torch.Tensor:
+    """A number as a tensor on ``like``'s device, in its dtype when of the same kind (a float beside an
+    integer tensor stays a float, so that the result promotes instead of truncating)."""
+    same_kind = isinstance(value, float) == like.dtype.is_floating_point
+    return torch.as_tensor(value, dtype=like.dtype if same_kind else None, device=like.device)
+
+
 def _pair(a, b) -> tuple[torch.Tensor, torch.Tensor]:
-    """Both as tensors, a number taking the other's dtype and device."""
     like = a if isinstance(a, torch.Tensor) else b
-    return tuple(v if isinstance(v, torch.Tensor) else torch.as_tensor(v, dtype=like.dtype, device=like.device)
-                 for v in (a, b))
+    return tuple(v if isinstance(v, torch.Tensor) else _as_like(v, like) for v in (a, b))
 
 
 def _min(a, b):
