@@ -7,7 +7,8 @@ here on the CPU to check everything but the speed (``--device cpu --budget-s 60 
    observations from the env: the largest difference of their outputs (float32; bounded by 1e-4).
    The physics is MuJoCo's C backend on the host's cores in both cases; a GPU physics backend
    (MuJoCo Warp) is the scale issue's, not here yet.
-2. **Throughput.** For each ``--worlds`` count: env steps per second of the native vector env alone
+2. **Throughput.** The step kernel's evaluation (observations, terms, flags) on ``--device`` through
+   ``torch_step`` against numba on one host core, checked equal, at each ``--worlds`` count. For each count: env steps per second of the native vector env alone
    (random actions, one thread per core) and of one training iteration (collection with the
    policy on ``--device`` plus the PPO update there).
 3. **Training.** ``zerowbc train``'s trainer with ``--device`` at the largest measured world count
@@ -102,6 +103,17 @@ def stepping_rate(worlds: int, steps: int = 24) -> float:
     return rate
 
 
+def torch_step_rows(worlds: list[int], device: str) -> list[dict]:
+    """The step kernel's evaluation on ``device`` (torch_step, float64 on the host's states) against numba on
+    one host core, at each world count, with the largest output gap (``benchmarks/throughput.py``)."""
+    here = str(Path(__file__).resolve().parent)
+    if here not in sys.path:  # throughput.py sits beside this script, which may be loaded by path
+        sys.path.insert(0, here)
+    from throughput import torch_step_cost
+
+    return torch_step_cost(worlds, seed=0, device=device, rounds=3)
+
+
 def train_config(args: argparse.Namespace, worlds: int, out_dir: Path, iterations: int):
     from agents.shipped import SHIPPED_POLICY
     from agents.torchrl.train import TrainConfig
@@ -136,6 +148,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--motions", default="builtin")
     parser.add_argument("--reset-noise-scale", type=float, default=0.3)
     parser.add_argument("--torch-threads", type=int, default=None)
+    parser.add_argument("--no-torch-step", dest="torch_step", action="store_false",
+                        help="skip timing the step kernel's evaluation on the device (torch_step) at each world count")
     args = parser.parse_args(argv)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -151,6 +165,10 @@ def main(argv: list[str] | None = None) -> int:
     report["check"] = check_networks(args.device)
     print("check:", report["check"], flush=True)
     write()
+    if args.torch_step:
+        report["torch_step"] = torch_step_rows(sorted(args.worlds), args.device)
+        print("torch_step:", report["torch_step"], flush=True)
+        write()
     rows = []
     scratch = Path(tempfile.mkdtemp(prefix="gpu_train_probe_"))  # probe runs: not among the files that come back
     for worlds in sorted(args.worlds):
