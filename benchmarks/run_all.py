@@ -215,11 +215,14 @@ def report(results: list[dict], out: Path, quick: bool, dataset: Path) -> str:
     failed = [r["name"] for r in results if r["status"] != 0]
     lines = [f"# ZeroWBC benchmarks ({'quick' if quick else 'full'} mode)", "",
              f"- written: {datetime.datetime.now(datetime.timezone.utc):%Y-%m-%d %H:%M} UTC",
-             f"- machine: {machine()}", f"- commit: {commit()}", f"- dataset: {dataset}",
+             f"- machine: {machine()}", f"- commit: {commit()}",
+             f"- dataset: {dataset.relative_to(ROOT) if dataset.is_relative_to(ROOT) else dataset}",
              f"- results: {len(results) - len(failed)} of {len(results)} benchmarks ran"
              + (f"; failed: {', '.join(failed)}" if failed else ""),
              "- each section states when it ran and at which commit (a section is rerun alone with `--only`)", ""]
     for r in results:
+        # Paths under the checkout are shown relative to it, so that a published report names no machine's folders.
+        r = {**r, "command": r["command"].replace(f"{ROOT}/", ""), "stdout": r["stdout"].replace(f"{ROOT}/", "")}
         lines += [f"## {r['name']}", "",
                   f"`{r['command']}`: exit status {r['status']}, {r['seconds']:.0f} s, finished {r['finished']}"
                   f" at {r['commit']}", ""]
@@ -240,6 +243,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--dataset", default="outputs/egosynth_v1", help="built dataset for the full mode")
     parser.add_argument("--out", default=None, help="default: outputs/benchmarks/all (quick: all_quick)")
     parser.add_argument("--only", nargs="+", choices=[s.name for s in STEPS], help="run only these benchmarks")
+    parser.add_argument("--report-only", action="store_true", help="rebuild report.md from the kept results, run nothing")
     parser.add_argument("--tracking-runs", help="folder of the tracking ablation's runs (default: OUT/tracking_ablation)")
     parser.add_argument("--tracking-seed", type=int, default=0, help="seed of those runs")
     parser.add_argument("--task-train", help="the tracking ablation's training motions (default: built under its folder)")
@@ -252,7 +256,7 @@ def main(argv: list[str] | None = None) -> int:
         parser.error("--task-train and --task-heldout go together")
     out = Path(args.out or ("outputs/benchmarks/all_quick" if args.quick else "outputs/benchmarks/all")).resolve()
     out.mkdir(parents=True, exist_ok=True)
-    steps = [s for s in STEPS if not args.only or s.name in args.only]
+    steps = [] if args.report_only else [s for s in STEPS if not args.only or s.name in args.only]
     needs_dataset = any("{dataset}" in a for s in steps for a in (s.quick if args.quick else s.full))
     dataset = Path(args.dataset).resolve()
     if needs_dataset and args.quick:
@@ -268,6 +272,8 @@ def main(argv: list[str] | None = None) -> int:
     from zerowbc_envs.utils.atomic import atomic_write_text
 
     statuses = []
+    if args.report_only:
+        atomic_write_text(out / "report.md", report(kept_results(out, STEPS), out, args.quick, dataset) + "\n")
     for step in steps:
         print(f"run_all: {step.name} ...", file=sys.stderr, flush=True)
         result = run_step(step, step_args(step, args.quick, places, task_sets), out)

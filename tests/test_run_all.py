@@ -44,6 +44,11 @@ def test_a_rerun_of_one_step_keeps_the_other_sections(tmp_path, monkeypatch, loa
     assert "2 of 2 benchmarks ran" in text and "failed" not in text
     assert text.index("## first") < text.index("## second")  # the steps' order, not the runs' order
     assert "--clips 300" in text and "--clips 200" in text  # the kept first section and the rerun second
+    (tmp_path / "report.md").unlink()
+    assert run_all.main(["--quick", "--report-only", "--out", str(tmp_path)]) == 0  # rebuilt, nothing run
+    rebuilt = (tmp_path / "report.md").read_text()
+    assert rebuilt.split("\n")[3:] == text.split("\n")[3:]  # all but the line with the time it was written
+    assert f"{run_all.ROOT}/" not in rebuilt  # paths in the checkout are shown relative to it
 
 
 def test_the_full_mode_points_the_studies_at_trained_runs(load_benchmark):
