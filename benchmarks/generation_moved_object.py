@@ -92,7 +92,7 @@ def main(argv: list[str] | None = None) -> int:
                            followed)):
         values = np.asarray(values)
         half = 1.96 * values.std(ddof=1) / np.sqrt(len(values)) if len(values) > 1 else float("nan")
-        print(f"| {label} | {values.mean():.3f} | ± {half:.3f} | {values.std():.3f} |")
+        print(f"| {label} | {values.mean():.3f} | ± {half:.3f} | {values.std(ddof=1) if len(values) > 1 else 0.0:.3f} |")
     print(f"\nsamples whose motion ends nearer the new target than the old: {int((nearer > 0).sum())} of {kept}")
     return 0
 

@@ -206,7 +206,8 @@ def main(argv: list[str] | None = None) -> int:
         last={k: history[-1].get(k) for k in ("reward", "mpjpe", "episode_length", "env_steps_per_s")})
     write()
     print("training:", report["training"]["last"], flush=True)
-    return 0 if report["check"]["ok"] else 1
+    torch_step_ok = all(row["ok"] for row in report.get("torch_step", []))
+    return 0 if report["check"]["ok"] and torch_step_ok else 1
 
 
 if __name__ == "__main__":

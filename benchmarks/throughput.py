@@ -24,6 +24,7 @@ import argparse
 import csv
 import dataclasses
 import functools
+import sys
 import threading
 import time
 
@@ -273,10 +274,14 @@ def warp_physics(num_envs: int, steps: int, seed: int, device: str = "cpu", roun
             "control_steps": per_round * rounds}
 
 
+TORCH_STEP_ATOL = 1e-9  # float64 on both sides, the same operations: measured <= 2.2e-16
+
+
 def torch_step_cost(batch_sizes: list[int], seed: int, device: str = "cpu", rounds: int = 5) -> list[dict]:
     """Milliseconds per batch evaluation (observations, terms, reward, flags, metrics): the numba kernel
     (one thread) against ``torch_step.evaluate`` on ``device``, interleaved, medians of ``rounds``, on the
-    states of a reset vector env. The outputs are checked equal first."""
+    states of a vector env 30 control steps after reset under noisy actions (robots falling, failures
+    set). The outputs are compared first: ``max_gap``, and ``ok`` when it is within TORCH_STEP_ATOL."""
     import torch
 
     from zerowbc_envs.tasks.tracking import kernel, torch_step
@@ -286,6 +291,9 @@ def torch_step_cost(batch_sizes: list[int], seed: int, device: str = "cpu", roun
         env = gym.make_vec(TRACKING_ENV_ID, num_envs=batch, vectorization_mode="vector_entry_point")
         base = env.unwrapped
         base.reset(seed=seed)
+        rng = np.random.default_rng(seed)
+        for _ in range(30):  # the core steps without resets: fallen robots keep their failure flags
+            base.core.step(base.reference_action() + 2.0 * rng.standard_normal((batch, 29)))
         obs, out, args = base.core._kernel_buffers(np.zeros(batch, dtype=bool))
         state, table, cursor, offsets, action, prev, params, _, iconst, fconst = args[:10]
         on = lambda a: torch.as_tensor(np.ascontiguousarray(a), device=device)  # noqa: E731
@@ -307,7 +315,8 @@ def torch_step_cost(batch_sizes: list[int], seed: int, device: str = "cpu", roun
         env.close()
         numba_ms, torch_ms = (1e3 * float(np.median(times[k])) for k in ("numba", "torch"))
         rows.append({"batch": batch, "numba_ms": numba_ms, "torch_ms": torch_ms, "torch_over_numba": torch_ms / numba_ms,
-                     "max_gap": gap})
+                     "max_gap": gap, "ok": gap <= TORCH_STEP_ATOL,
+                     "terminated": int(out[:, base.core.output_layout["flags"].start].sum())})
     return rows
 
 
@@ -444,11 +453,15 @@ def main() -> None:
     if args.torch_step is not None:
         print(f"\nthe step kernel's evaluation, numba (1 thread) against torch_step on {args.torch_device} "
               "(medians of 5 interleaved rounds):\n")
-        print("| envs | numba, ms | torch, ms | torch / numba | largest output gap |")
-        print("|---:|---:|---:|---:|---:|")
-        for row in torch_step_cost(args.torch_step or [8, 256, 1024], args.seed, args.torch_device):
+        print("| envs | numba, ms | torch, ms | torch / numba | largest output gap | envs failed |")
+        print("|---:|---:|---:|---:|---:|---:|")
+        cost = torch_step_cost(args.torch_step or [8, 256, 1024], args.seed, args.torch_device)
+        for row in cost:
             print(f"| {row['batch']} | {row['numba_ms']:.2f} | {row['torch_ms']:.1f} | {row['torch_over_numba']:.1f} | "
-                  f"{row['max_gap']:.1e} |")
+                  f"{row['max_gap']:.1e} | {row['terminated']} |")
+        if not all(row["ok"] for row in cost):
+            print(f"throughput: torch_step differs from the kernel by more than {TORCH_STEP_ATOL:g}", file=sys.stderr)
+            raise SystemExit(1)
     if args.csv:
         with open(args.csv, "w", newline="") as handle:
             writer = csv.DictWriter(handle, fieldnames=list(rows[-1]))

@@ -84,7 +84,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--episodes", type=int, default=3)
     parser.add_argument("--reset-noise-scale", type=float, default=0.3)
     parser.add_argument("--horizon-s", type=float, help="score only the first seconds of each clip (tracking_table)")
-    parser.add_argument("--table", default="table", help="folder under --out for the table")
+    parser.add_argument("--table", default="table", help="folder under --out for the table (or an absolute path)")
     parser.add_argument("--no-train", action="store_true", help="score the runs in --out as they are")
     args = parser.parse_args(argv)
     if min(args.iterations, args.num_envs, args.episodes, args.per_task, args.heldout_per_task) < 1:

@@ -62,9 +62,9 @@ def tracking_figure(runs: list[Path], out: Path) -> list[str]:
         steps = np.array([r["env_steps"] for r in rows]) / 1e6
         last = {}
         for axis, key in zip(axes[0], TRACKER_PANELS):
-            values = smooth([r[key] for r in rows])
-            axis.plot(steps, values, label=run.name)
-            last[key] = values[-1]
+            raw = np.array([r[key] for r in rows], dtype=float)
+            axis.plot(steps, smooth(raw), label=run.name)
+            last[key] = float(np.nanmean(raw[-25:]))  # the table: the last 25 iterations
         table.append(f"| {run.name} | {len(rows):,} | {steps[-1]:.2f} | {last['reward']:.4f} | "
                      f"{last['episode_length']:.1f} | {last['mpipe']:.3f} |")
     for axis, key in zip(axes[0], TRACKER_PANELS):
@@ -72,7 +72,7 @@ def tracking_figure(runs: list[Path], out: Path) -> list[str]:
         axis.set_xlabel("env steps (M)")
         axis.grid(alpha=0.3)
     axes[0][0].legend(fontsize=7)
-    figure.suptitle("tracker runs (25-iteration means)")
+    figure.suptitle("tracker runs (centred 25-iteration running means)")
     figure.tight_layout()
     with atomic_path(out) as tmp:
         figure.savefig(tmp, format="png", dpi=90)
@@ -85,13 +85,13 @@ def generation_figure(runs: list[Path], out: Path) -> list[str]:
     from zerowbc_envs.utils.atomic import atomic_path
 
     plt, figure, axes = _figure(1)
-    table = ["| run | optimizer steps | last loss (50-step mean) | minutes |", "|---|---:|---:|---:|"]
+    table = ["| run | optimizer steps | loss, mean of the last 50 steps | minutes |", "|---|---:|---:|---:|"]
     for run in runs:
         train = json.loads((run / "history.json").read_text())["train"]
-        loss = _smooth([h["loss"] for h in train])
-        axes[0][0].plot(np.arange(1, len(train) + 1), loss, label=run.name)
+        raw = [h["loss"] for h in train]
+        axes[0][0].plot(np.arange(1, len(train) + 1), _smooth(raw), label=run.name)
         minutes = sum(h.get("seconds", 0.0) for h in train) / 60
-        table.append(f"| {run.name} | {len(train):,} | {loss[-1]:.3f} | {minutes:.1f} |")
+        table.append(f"| {run.name} | {len(train):,} | {np.mean(raw[-50:]):.3f} | {minutes:.1f} |")
     axis = axes[0][0]
     axis.set_yscale("log")
     axis.set_xlabel("optimizer step of the run")
@@ -118,7 +118,7 @@ def main(argv: list[str] | None = None) -> int:
             parser.exit(2, f"training_curves: --{name.replace('_', '-')} {folder} is not a folder\n")
     args.out.mkdir(parents=True, exist_ok=True)
     studies = (("tracking_runs", tracker_runs, tracking_figure, "tracking.png", "tracker runs (no checkpoint.pt)",
-                "Tracker runs in {} (last 25-iteration means)"),
+                "Tracker runs in {} (means of the last 25 iterations)"),
                ("generation_runs", generation_runs, generation_figure, "generation.png",
                 "generation runs (no history.json)", "Generation runs in {}"))
     for name, find, draw, png, missing, title in studies:

@@ -15,7 +15,7 @@ def test_the_whole_lease_runs_on_the_cpu(tmp_path, load_benchmark):
     assert report["check"]["ok"] and report["check"]["actor_max_abs_diff"] == 0.0
     assert [row["worlds"] for row in report["throughput"]] == [4, 8]
     assert [row["batch"] for row in report["torch_step"]] == [4, 8]
-    assert all(row["max_gap"] < 1e-9 and row["torch_ms"] > 0 for row in report["torch_step"])
+    assert all(row["ok"] and row["max_gap"] < 1e-9 and row["torch_ms"] > 0 for row in report["torch_step"])
     assert all(row["stepping_env_steps_per_s"] > 0 and row["iteration_s"] > 0 for row in report["throughput"])
     assert report["training"]["config"]["num_envs"] == 8 and report["training"]["iterations"] >= 1
     assert {p.name for p in (tmp_path / "tracker").iterdir()} >= {"checkpoint.pt", "policy.pt", "history.json"}

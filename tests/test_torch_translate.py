@@ -10,7 +10,7 @@ import pytest
 import torch
 
 from zerowbc_envs.utils import jit_rotations as jr
-from zerowbc_envs.utils.torch_translate import torch_version
+from zerowbc_envs.utils.torch_translate import default_dtype, torch_version
 
 
 @numba.njit
@@ -23,6 +23,26 @@ def _scaled(v, out):
     """A helper that calls another compiled helper and writes into a caller's slice."""
     out[0] = 2.0 * _clipped_norm(v, 1.5)
     out[1] = np.sqrt(abs(v[0]))
+
+
+@numba.njit
+def _floor_at(v, low):
+    return max(v[0], low)
+
+
+@numba.njit
+def _swap_and_count(a, out):
+    """Element reads are numbers in numba: the swap works and ``t += 10`` leaves ``a`` alone."""
+    t = a[0]
+    a[0] = a[1]
+    a[1] = t
+    t += 10.0
+    total = a[0]
+    for i in range(a.shape[0]):
+        total += a[i]
+    view = out[0:2]
+    view += 1.0  # a slice is a view in numba too: this writes out
+    return t + total
 
 
 @numba.njit
@@ -54,10 +74,28 @@ def test_quaternion_helpers_match_on_torch():
 
 
 def test_min_and_max_of_integer_tensors_and_floats_promote_instead_of_truncating():
-    version = torch_version(_clipped_norm)
-    assert version.__wrapped__ is _clipped_norm.py_func
-    result = torch.vmap(lambda v: version(v, 1.5))(torch.tensor([[3, 4], [1, 0]]))
-    assert result.tolist() == [1.5, 1.0]
+    version = torch_version(_floor_at)
+    assert version.__wrapped__ is _floor_at.py_func
+    with default_dtype(torch.float64):  # numba's float arithmetic
+        result = torch.vmap(lambda v: version(v, 1.5))(torch.tensor([[3, 4], [1, 0]]))
+        roots = torch.vmap(lambda v: torch_version(_clipped_norm)(v, 9.0))(torch.tensor([[1, 1]]))
+    assert result.tolist() == [3.0, 1.5] and result.dtype == torch.float64
+    assert roots.dtype == torch.float64 and roots.item() == _clipped_norm(np.array([1, 1]), 9.0)
+    with default_dtype(torch.float32):  # a float32 batch keeps float32
+        assert torch.vmap(lambda v: version(v, 1.5))(torch.tensor([[3, 4]])).dtype == torch.float32
+
+
+def test_element_reads_are_values_and_slices_views_as_in_numba():
+    a = np.array([[1.0, 2.0, 3.0], [4.0, 5.0, 6.0]])
+    out = np.zeros((2, 3))
+    expected = [_swap_and_count(a[b], out[b]) for b in range(2)]
+    ta = torch.tensor([[1.0, 2.0, 3.0], [4.0, 5.0, 6.0]], dtype=torch.float64)
+    t_out = torch.zeros(2, 3, dtype=torch.float64)
+    result = torch.vmap(torch_version(_swap_and_count))(ta, t_out)
+    np.testing.assert_array_equal(result.numpy(), expected)
+    np.testing.assert_array_equal(ta.numpy(), a)  # swapped in both, and t += 10 wrote into neither
+    np.testing.assert_array_equal(t_out.numpy(), out)
+    assert a[0].tolist() == [2.0, 1.0, 3.0] and out[:, :2].tolist() == [[1.0, 1.0], [1.0, 1.0]]
 
 
 def test_a_branch_on_a_value_raises_instead_of_returning_a_wrong_value():

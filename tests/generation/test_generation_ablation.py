@@ -55,7 +55,8 @@ def test_every_run_trains_at_its_budget_and_a_second_call_starts_nothing(dataset
     # Scoring runs trained with other settings than asked is refused: the table would state the wrong budget.
     assert ablation.mismatches(runs, runs_dir) == []
     other_seed = ablation.plan(str(dataset), runs_dir, stage1_steps=2, stage2_epochs=1, ground_epochs=1, seed=5)
-    assert all("seed 0, the plan asks 5" in m for m in ablation.mismatches(other_seed, runs_dir))
+    wrong_seed = ablation.mismatches(other_seed, runs_dir)
+    assert len(wrong_seed) == 9 and all("seed 0, the plan asks 5" in m for m in wrong_seed)
     other_epochs = ablation.plan(str(dataset), runs_dir, stage1_steps=2, stage2_epochs=3, ground_epochs=1)
     assert {m.split()[0] for m in ablation.mismatches(other_epochs, runs_dir)} == {"all", "text_all", "image_all"}
     with pytest.raises(SystemExit) as exc:

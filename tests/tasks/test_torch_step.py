@@ -1,7 +1,7 @@
 """The step kernel and the declared terms on torch (``torch.vmap`` over the numba source) against the numba kernel.
 
 Both compute in float64 from the same source, so the outputs are expected equal to rounding: the
-tolerances are 1e-12 (float64 values) and 1e-6 (float32 observations); measured: 0.0 on these rollouts.
+tolerances are 1e-12 (float64 values) and 1e-6 (float32 observations); measured: at most 2.2e-16.
 """
 
 from __future__ import annotations
@@ -86,6 +86,8 @@ CASES = {
     "wo_fc": (ablation("wo_fc"), None),
     "no_terminations": (dataclasses.replace(TrackingEnvConfig(), terminations=TerminationConfig(enabled=False)), None),
     "sofa_scene": (TrackingEnvConfig(episode_length_s=1.0), "sofa"),
+    # Clips that end and an episode limit that passes within the rollout: truncations beside failures.
+    "short_clips": (TrackingEnvConfig(episode_length_s=0.3), "short"),
 }
 
 
@@ -95,7 +97,8 @@ def test_the_torch_step_equals_the_kernel_over_a_rollout(case):
     actions make envs fail and fall on (the core steps without resets; in the sofa scene the robot also
     presses on a prop whose contact is allowed)."""
     config, scene = CASES[case]
-    motions = [_sofa_clip(), standing_clip()] if scene else [turning_clip(), standing_clip()]
+    motions = {"sofa": [_sofa_clip(), standing_clip()], "short": [standing_clip(frames=12), turning_clip(frames=30)],
+               None: [turning_clip(), standing_clip()]}[scene]
     env = G1InteractiveTrackingVectorEnv(4, config=config, motions=motions)
     env.reset(seed=2)
     core = env.core
@@ -118,6 +121,8 @@ def test_the_torch_step_equals_the_kernel_over_a_rollout(case):
         fired += out[:, core.output_layout["flags"]].sum(axis=0)
     if config.terminations.enabled:
         assert fired[kernel.F_TERMINATED] > 0  # failures were compared while they fired
+    if scene == "short":  # and time-outs of both kinds, truncating episodes that had not failed
+        assert fired[kernel.F_CLIP_END] > 0 and fired[kernel.F_TIME_LIMIT] > 0 and fired[kernel.F_TRUNCATED] > 0
     env.close()
 
 

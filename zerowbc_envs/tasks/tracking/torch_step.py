@@ -18,7 +18,7 @@ import numpy as np
 import torch
 
 from zerowbc_envs.tasks.tracking import kernel
-from zerowbc_envs.utils.torch_translate import torch_version
+from zerowbc_envs.utils.torch_translate import default_dtype, torch_version
 
 
 def workspace(batch: int, n_contact: int, dtype: torch.dtype, device: torch.device) -> kernel.Workspace:
@@ -41,6 +41,8 @@ def evaluate(state: torch.Tensor, table: torch.Tensor, cursor: torch.Tensor, off
     """
     constants = kernel.unpack_constants(iconst, fconst)
     batch, dtype, device = state.shape[0], state.dtype, state.device
+    if not dtype.is_floating_point:
+        raise ValueError(f"state must be a float tensor, got {dtype}")
     n_cmd = offsets.shape[0] - 1
     policy_dim = kernel.obs.PROPRIO_DIM + n_cmd * kernel.obs.TARGET_DIM
     layout = kernel.output_layout(policy_dim, policy_dim + kernel.obs.CRITIC_EXTRA_DIM)
@@ -53,4 +55,5 @@ def evaluate(state: torch.Tensor, table: torch.Tensor, cursor: torch.Tensor, off
         one(s, table, c, offsets, a, pa, p, constants, w, o, r)
         return o, r
 
-    return torch.vmap(step)(state, cursor, action, prev_action, params, work, obs, out)
+    with default_dtype(dtype):  # Python floats beside booleans and integers take the batch's dtype
+        return torch.vmap(step)(state, cursor, action, prev_action, params, work, obs, out)

@@ -17,7 +17,7 @@ import torch
 from zerowbc_envs.tasks.tracking import rewards as rew
 from zerowbc_envs.tasks.tracking import terminations as term
 from zerowbc_envs.tasks.tracking.term_inputs import TermInputs
-from zerowbc_envs.utils.torch_translate import torch_version
+from zerowbc_envs.utils.torch_translate import default_dtype, torch_version
 
 SHARED = frozenset({"soft_limits", "undesired", "contact_threshold"})
 IN_DIMS = TermInputs(*(None if name in SHARED else 0 for name in TermInputs._fields))
@@ -46,7 +46,8 @@ def reward_terms(x: TermInputs, enabled: Sequence[float], sigmas: Sequence[float
             values.append(_tensor(kernel(value, sigma), like) if is_kernel else value)
         return torch.stack(values)
 
-    return torch.vmap(one, in_dims=(IN_DIMS,))(x)
+    with default_dtype(x.body_pos.dtype):
+        return torch.vmap(one, in_dims=(IN_DIMS,))(x)
 
 
 def failures(x: TermInputs, thresholds: Sequence[float]) -> torch.Tensor:
@@ -60,4 +61,5 @@ def failures(x: TermInputs, thresholds: Sequence[float]) -> torch.Tensor:
     def one(env: TermInputs) -> torch.Tensor:
         return torch.stack([_tensor(f(env), env.body_pos) > limit for f, limit in zip(functions, limits)])
 
-    return torch.vmap(one, in_dims=(IN_DIMS,))(x)
+    with default_dtype(x.body_pos.dtype):
+        return torch.vmap(one, in_dims=(IN_DIMS,))(x)
