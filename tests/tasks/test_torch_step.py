@@ -154,3 +154,33 @@ def test_on_the_warp_backend_the_state_evaluates_where_it_was_stepped():
     np.testing.assert_allclose(t_out[:, layout["reward"]].cpu().numpy(), out[:, layout["reward"]], atol=1e-5)
     np.testing.assert_array_equal(t_out[:, layout["flags"]].cpu().numpy(), out[:, layout["flags"]])
     env.close()
+
+
+def test_the_action_step_on_torch_equals_the_kernels_and_leaves_inactive_rows():
+    env = G1InteractiveTrackingVectorEnv(5, config=TrackingEnvConfig(), motions=[standing_clip(frames=12),
+                                                                                turning_clip()])
+    env.reset(seed=0)
+    core = env.core
+    rng = np.random.default_rng(3)
+    for _ in range(14):  # past the 12-frame clip's end: its frame no longer advances
+        core.step(env.reference_action() + 0.3 * rng.standard_normal((5, N_J)))
+    action = 3.0 * rng.standard_normal((5, N_J))  # beyond the bounds in places
+    active = np.array([True, False, True, True, False])
+    host = [a.copy() for a in (core.cursor, core.action, core.prev_action, core.ctrl)]
+    device = [torch.from_numpy(a.copy()) for a in host]
+    consts = (core.action_bound, core.default_joint_pos, core.action_scale, core._actuator_cols)
+    assert kernel.prepare_step(action, *consts, active, *host) == -1
+    torch_step.apply_actions(torch.from_numpy(action), *consts, *device, active=torch.from_numpy(active))
+    for expected, got in zip(host, device):
+        np.testing.assert_array_equal(got.numpy(), expected)
+    before = (core.cursor, core.action, core.prev_action, core.ctrl)
+    for was, now in zip(before, host):  # inactive rows kept, active ones changed
+        np.testing.assert_array_equal(now[~active], was[~active])
+    assert (np.abs(action) > core.action_bound).any() and (host[1][active] == core.action_bound).any()
+    ends = host[0][:, 0] + host[0][:, 2] >= host[0][:, 1]
+    assert ends.any() and (~ends).any()  # both sides of the frame's advance were compared
+    action[2, 5] = np.nan
+    with pytest.raises(ValueError, match=r"\[\[2, 5\]\]"):
+        torch_step.apply_actions(torch.from_numpy(action), *consts, *device)
+    np.testing.assert_array_equal(device[1].numpy(), host[1])  # nothing written
+    env.close()

@@ -121,8 +121,12 @@ def _value(v):
 
 
 _OPERATORS = {"+": (operator.add, operator.iadd), "-": (operator.sub, operator.isub),
-              "*": (operator.mul, operator.imul), "/": (operator.truediv, operator.itruediv)}
-_AST_OPERATORS = {ast.Add: "+", ast.Sub: "-", ast.Mult: "*", ast.Div: "/"}
+              "*": (operator.mul, operator.imul), "/": (operator.truediv, operator.itruediv),
+              "//": (operator.floordiv, operator.ifloordiv), "%": (operator.mod, operator.imod),
+              "**": (operator.pow, operator.ipow), "|": (operator.or_, operator.ior),
+              "&": (operator.and_, operator.iand), "^": (operator.xor, operator.ixor)}
+_AST_OPERATORS = {ast.Add: "+", ast.Sub: "-", ast.Mult: "*", ast.Div: "/", ast.FloorDiv: "//", ast.Mod: "%",
+                  ast.Pow: "**", ast.BitOr: "|", ast.BitAnd: "&", ast.BitXor: "^"}
 
 
 def _augmented(symbol: str, x, y):

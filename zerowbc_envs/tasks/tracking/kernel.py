@@ -167,17 +167,24 @@ def prepare_step(action, bound, default_joint_pos, scale, actuator_cols, active,
             if not np.isfinite(action[b, j]):
                 return b * n_joint + j
     for b in range(n_env):
-        if not active[b]:
-            continue
-        for j in range(n_joint):
-            a = min(max(action[b, j], -bound[j]), bound[j])
-            previous[b, j] = current[b, j]
-            current[b, j] = a
-            ctrl[b, actuator_cols[j]] = default_joint_pos[j] + scale[j] * a
-        if cursor[b, 0] + cursor[b, 2] < cursor[b, 1]:
-            cursor[b, 2] += 1
-        cursor[b, 3] += 1
+        if active[b]:
+            apply_action(action[b], bound, default_joint_pos, scale, actuator_cols, cursor[b], current[b], previous[b],
+                         ctrl[b])
     return -1
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def apply_action(action, bound, default_joint_pos, scale, actuator_cols, cursor, current, previous, ctrl) -> None:
+    """One environment's (finite) action: clipped to +-bound it becomes ``current`` (the old one ``previous``),
+    the PD targets default + scale * action go to ``ctrl``, and the frame (up to the clip's last row) and
+    the episode step advance. Branch-free, so the torch path maps the same source over a batch."""
+    for j in range(action.shape[0]):
+        a = min(max(action[j], -bound[j]), bound[j])
+        previous[j] = current[j]
+        current[j] = a
+        ctrl[actuator_cols[j]] = default_joint_pos[j] + scale[j] * a
+    cursor[2] += cursor[0] + cursor[2] < cursor[1]
+    cursor[3] += 1
 
 
 # The packed constants, unpacked once per call (views into iconst/fconst); shared by every environment.

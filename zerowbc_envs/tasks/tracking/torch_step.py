@@ -8,8 +8,9 @@ the numba kernel exists here too, and the state can stay on the device it was st
 backend's :meth:`~zerowbc_envs.tasks.tracking.warp_physics.WarpPhysics.device_state`). The outputs
 are laid out as the kernel's (:func:`kernel.output_layout`).
 
-This is the batch evaluation only: applying actions, resets and the curriculum's sampling still
-run on the host.
+:func:`apply_actions` is the kernel's action step (:func:`kernel.apply_action`) on the device, the same
+way. Resets and the curriculum's sampling still run on the host, and the env does not step through
+these functions yet.
 """
 
 from __future__ import annotations
@@ -19,6 +20,31 @@ import torch
 
 from zerowbc_envs.tasks.tracking import kernel
 from zerowbc_envs.utils.torch_translate import default_dtype, torch_version
+
+
+def apply_actions(action: torch.Tensor, bound: np.ndarray, default_joint_pos: np.ndarray, scale: np.ndarray,
+                  actuator_cols: np.ndarray, cursor: torch.Tensor, current: torch.Tensor, previous: torch.Tensor,
+                  ctrl: torch.Tensor, active: torch.Tensor | None = None) -> None:
+    """:func:`kernel.prepare_step` on the device, in place: each active environment's action clipped into
+    ``current`` (its old one into ``previous``), its PD targets into ``ctrl``, its frame and step advanced;
+    the other rows are left exactly. Batched: ``action``, ``cursor`` (B, 4) int64, ``current``,
+    ``previous`` (B, 29), ``ctrl`` (B, nu), ``active`` (B,) bool; shared: the kernel's host arrays.
+    A non-finite action is a ``ValueError`` (one device-to-host check, as the host path raises)."""
+    if not bool(torch.isfinite(action).all()):
+        where = torch.nonzero(~torch.isfinite(action))[:10].tolist()
+        raise ValueError(f"action has NaN or infinite values at (env, joint) indices {where}")
+    one = torch_version(kernel.apply_action)
+    rows = (cursor, current, previous, ctrl)
+    new = tuple(r.clone() for r in rows)
+
+    def step(a, c, cur, prev, u):
+        one(a, bound, default_joint_pos, scale, actuator_cols, c, cur, prev, u)
+        return c, cur, prev, u
+
+    with default_dtype(ctrl.dtype):
+        new = torch.vmap(step)(action.to(ctrl.dtype), *new)
+    for row, value in zip(rows, new):
+        row.copy_(value if active is None else torch.where(active.view(-1, *([1] * (row.dim() - 1))), value, row))
 
 
 def workspace(batch: int, n_contact: int, dtype: torch.dtype, device: torch.device) -> kernel.Workspace:
