@@ -295,9 +295,7 @@ def torch_step_cost(batch_sizes: list[int], seed: int, device: str = "cpu", roun
         for _ in range(30):  # the core steps without resets: fallen robots keep their failure flags
             base.core.step(base.reference_action() + 2.0 * rng.standard_normal((batch, 29)))
         obs, out, args = base.core._kernel_buffers(np.zeros(batch, dtype=bool))
-        state, table, cursor, offsets, action, prev, params, _, iconst, fconst = args[:10]
-        on = lambda a: torch.as_tensor(np.ascontiguousarray(a), device=device)  # noqa: E731
-        inputs = (on(state), on(table), on(cursor), offsets, on(action), on(prev), on(params), iconst, fconst)
+        inputs = torch_step.core_inputs(base.core, device)
         out.fill(0.0)  # the physics flag's column is written by the host after the kernel
         kernel.evaluate_batch(*args)
         t_obs, t_out = torch_step.evaluate(*inputs)

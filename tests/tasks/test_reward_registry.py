@@ -32,7 +32,6 @@ SCRIPT = '''
 import json, sys
 import numpy as np
 import gymnasium as gym
-import torch
 import zerowbc_envs
 from zerowbc_envs.tasks.tracking import torch_step
 from zerowbc_envs.tasks.tracking.config import INTERACTIVE_TERMS, RewardConfig, RewardTerm, TrackingEnvConfig
@@ -54,10 +53,7 @@ for with_term in (True, False):
         pelvis = env.data.body("pelvis").xpos
         by_hand = (pelvis[2] - ref[REF_COLUMNS["body_pos_w"]][2]) ** 2
         # The same state on the torch path (torch_step): the new term is there too, not written again.
-        _, _, args = core._kernel_buffers(np.zeros(1, dtype=bool))
-        state, table, cursor, offsets, act, prev, params, _, iconst, fconst = args[:10]
-        t = lambda a: torch.from_numpy(np.ascontiguousarray(a))
-        _, out = torch_step.evaluate(t(state), t(table), t(cursor), offsets, t(act), t(prev), t(params), iconst, fconst)
+        _, out = torch_step.evaluate(*torch_step.core_inputs(core))
         on_torch = out[0, core.output_layout["terms"]][KERNEL_TERMS.index("pelvis_height")] if with_term else np.nan
         results["steps"].append({"with": with_term, "reward": float(reward), "by_hand": float(by_hand),
                                  "term": float(info["reward_terms"].get("pelvis_height", np.nan)),

@@ -111,10 +111,7 @@ def test_the_torch_step_equals_the_kernel_over_a_rollout(case):
         obs, out, args = core._kernel_buffers(np.zeros(4, dtype=bool))
         out.fill(0.0)  # the physics flag's column is the host's to write (after the kernel), as on torch
         kernel.evaluate_batch(*args)
-        state, table, cursor, offsets, action, prev, params, _, iconst, fconst = args[:10]
-        as_tensor = lambda a: torch.from_numpy(np.ascontiguousarray(a))  # noqa: E731
-        t_obs, t_out = torch_step.evaluate(as_tensor(state), as_tensor(table), as_tensor(cursor), offsets,
-                                           as_tensor(action), as_tensor(prev), as_tensor(params), iconst, fconst)
+        t_obs, t_out = torch_step.evaluate(*torch_step.core_inputs(core))
         assert t_obs.dtype == torch.float32 and t_out.dtype == torch.float64
         np.testing.assert_allclose(t_obs.numpy(), obs, rtol=0, atol=1e-6)
         np.testing.assert_allclose(t_out.numpy(), out, rtol=0, atol=1e-12)
@@ -140,11 +137,8 @@ def test_on_the_warp_backend_the_state_evaluates_where_it_was_stepped():
     obs, out, args = core._kernel_buffers(np.zeros(3, dtype=bool))
     out.fill(0.0)
     kernel.evaluate_batch(*args)
-    _, table, cursor, offsets, action, prev, params, _, iconst, fconst = args[:10]
     state = core.physics.device_state()
-    on = lambda a: torch.as_tensor(np.ascontiguousarray(a), dtype=state.dtype, device=state.device)  # noqa: E731
-    t_obs, t_out = torch_step.evaluate(state, on(table), torch.as_tensor(cursor, device=state.device), offsets,
-                                       on(action), on(prev), on(params), iconst, fconst)
+    t_obs, t_out = torch_step.evaluate(*torch_step.core_inputs(core, state.device, state=state))
     layout = core.output_layout
     contact = core.critic_layout["foot_contact_forces"]
     critic = t_obs[:, layout["critic"]].cpu().numpy()

@@ -47,9 +47,12 @@ import torch
 from numba.core.registry import CPUDispatcher
 
 
-def _as_like(value, like: torch.Tensor) -> torch.Tensor:
-    """A number as a tensor on ``like``'s device: in ``like``'s dtype when both are floats or both integers;
-    a float beside an integer tensor becomes the default float dtype (it promotes, never truncates)."""
+def as_like(value, like: torch.Tensor) -> torch.Tensor:
+    """A number as a tensor on ``like``'s device (a tensor as it is): in ``like``'s dtype when both are floats
+    or both integers; a float beside an integer tensor becomes the default float dtype (it promotes, never
+    truncates)."""
+    if isinstance(value, torch.Tensor):
+        return value
     if isinstance(value, float) and not like.dtype.is_floating_point:
         return torch.as_tensor(value, dtype=torch.get_default_dtype(), device=like.device)
     return torch.as_tensor(value, dtype=like.dtype, device=like.device)
@@ -57,7 +60,7 @@ def _as_like(value, like: torch.Tensor) -> torch.Tensor:
 
 def _pair(a, b) -> tuple[torch.Tensor, torch.Tensor]:
     like = a if isinstance(a, torch.Tensor) else b
-    return tuple(v if isinstance(v, torch.Tensor) else _as_like(v, like) for v in (a, b))
+    return tuple(as_like(v, like) for v in (a, b))
 
 
 def _min(a, b):

@@ -408,13 +408,20 @@ class TrackingCore:
         self._last_obs = obs  # never written again: the next observation is a new array
         return {"policy": policy, "critic": obs[:, self.output_layout["critic"]]}
 
+    def evaluation_inputs(self) -> tuple:
+        """What the step kernel evaluates: (state rows, reference table, cursors, command offsets, action,
+        previous action, physics parameters, packed int and float constants); ``torch_step.evaluate``
+        takes the same, as tensors (``torch_step.core_inputs``)."""
+        return (self.physics.buffer, self.bank.table, self.cursor, self.kernel_offsets, self.action,
+                self.prev_action, self.params_vector, self._iconst, self._fconst)
+
     def _kernel_buffers(self, active: np.ndarray | None) -> tuple[np.ndarray, np.ndarray, tuple]:
         """Fresh output arrays and the kernel's arguments (after ``lo, hi``) for this state."""
         obs = np.empty((self.num_envs, self.policy_dim + self.critic_dim), dtype=np.float32)
         out = np.empty((self.num_envs, self.output_layout["flags"].stop))
-        args = (self.physics.buffer, self.bank.table, self.cursor, self.kernel_offsets, self.action,
-                self.prev_action, self.params_vector, self._all_active if active is None else active,
-                self._iconst, self._fconst, obs, out, self.episode_metrics.sums)
+        *state, iconst, fconst = self.evaluation_inputs()
+        args = (*state, self._all_active if active is None else active, iconst, fconst, obs, out,
+                self.episode_metrics.sums)
         return obs, out, args
 
     def _count_metric_steps(self, active: np.ndarray | None) -> None:

@@ -22,6 +22,20 @@ from zerowbc_envs.tasks.tracking import kernel
 from zerowbc_envs.utils.torch_translate import default_dtype, torch_version
 
 
+def core_inputs(core, device: str | torch.device = "cpu", dtype: torch.dtype = torch.float64,
+                state: torch.Tensor | None = None) -> tuple:
+    """:func:`evaluate`'s arguments for a ``TrackingCore``'s current state, as tensors on ``device``
+    (``state``: rows already there, such as the warp backend's ``device_state()``, instead of the host's)."""
+    rows, table, cursor, offsets, action, prev_action, params, iconst, fconst = core.evaluation_inputs()
+
+    def on(array: np.ndarray, kind: torch.dtype) -> torch.Tensor:
+        return torch.as_tensor(np.ascontiguousarray(array), dtype=kind, device=device)
+
+    state = on(rows, dtype) if state is None else state
+    return (state, on(table, state.dtype), on(cursor, torch.int64), offsets, on(action, state.dtype),
+            on(prev_action, state.dtype), on(params, state.dtype), iconst, fconst)
+
+
 def apply_actions(action: torch.Tensor, bound: np.ndarray, default_joint_pos: np.ndarray, scale: np.ndarray,
                   actuator_cols: np.ndarray, cursor: torch.Tensor, current: torch.Tensor, previous: torch.Tensor,
                   ctrl: torch.Tensor, active: torch.Tensor | None = None) -> None:

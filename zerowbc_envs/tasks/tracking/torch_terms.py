@@ -17,14 +17,10 @@ import torch
 from zerowbc_envs.tasks.tracking import rewards as rew
 from zerowbc_envs.tasks.tracking import terminations as term
 from zerowbc_envs.tasks.tracking.term_inputs import TermInputs
-from zerowbc_envs.utils.torch_translate import default_dtype, torch_version
+from zerowbc_envs.utils.torch_translate import as_like, default_dtype, torch_version
 
 SHARED = frozenset({"soft_limits", "undesired", "contact_threshold"})
 IN_DIMS = TermInputs(*(None if name in SHARED else 0 for name in TermInputs._fields))
-
-
-def _tensor(value, like: torch.Tensor) -> torch.Tensor:
-    return value if isinstance(value, torch.Tensor) else torch.as_tensor(value, dtype=like.dtype, device=like.device)
 
 
 def reward_terms(x: TermInputs, enabled: Sequence[float], sigmas: Sequence[float]) -> torch.Tensor:
@@ -42,8 +38,8 @@ def reward_terms(x: TermInputs, enabled: Sequence[float], sigmas: Sequence[float
                 values.append(torch.zeros((), dtype=like.dtype, device=like.device))
                 continue
             function, is_kernel, sigma = entry
-            value = _tensor(function(env), like)
-            values.append(_tensor(kernel(value, sigma), like) if is_kernel else value)
+            value = as_like(function(env), like)
+            values.append(as_like(kernel(value, sigma), like) if is_kernel else value)
         return torch.stack(values)
 
     with default_dtype(x.body_pos.dtype):
@@ -59,7 +55,7 @@ def failures(x: TermInputs, thresholds: Sequence[float]) -> torch.Tensor:
         raise ValueError(f"{len(limits)} thresholds for {len(functions)} declared failures")
 
     def one(env: TermInputs) -> torch.Tensor:
-        return torch.stack([_tensor(f(env), env.body_pos) > limit for f, limit in zip(functions, limits)])
+        return torch.stack([as_like(f(env), env.body_pos) > limit for f, limit in zip(functions, limits)])
 
     with default_dtype(x.body_pos.dtype):
         return torch.vmap(one, in_dims=(IN_DIMS,))(x)
