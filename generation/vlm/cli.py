@@ -26,7 +26,8 @@ _OVERRIDES = (("stage", str), ("model", str), ("modality", str), ("motion_tokeni
               ("grad_accumulation", int), ("lr", float), ("weight_decay", float), ("warmup_steps", int),
               ("schedule", str), ("grad_clip", float), ("precision", str), ("train_mode", str), ("lora_rank", int),
               ("lora_alpha", int), ("text_vocab_size", int), ("device", str), ("seed", int), ("torch_threads", int),
-              ("checkpoint_every", int), ("max_train_samples", int), ("target_weight", float))
+              ("checkpoint_every", int), ("max_train_samples", int), ("target_weight", float),
+              ("endpoint_weight", float))
 
 
 def cmd_train(args: argparse.Namespace) -> int:

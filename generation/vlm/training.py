@@ -58,6 +58,7 @@ from generation.training_state import (
     save_state,
     saved_run_config,
 )
+from generation.vlm.endpoint import endpoint_loss
 from generation.vlm.loading import load_generator
 from generation.vlm.modality import MODALITIES, ablate
 from generation.vlm.model import MotionGenerator
@@ -123,6 +124,9 @@ class VLMTrainConfig:
     # Beyond the paper: weight of an auxiliary loss, the squared error (m^2) of a linear head that reads the
     # task's target (start frame) from the LM's last hidden state at <motion_start>. 0: the paper's loss only.
     target_weight: float = 0.0
+    # Beyond the paper: weight of the end-point loss (generation.vlm.endpoint), the squared error (m^2) of where
+    # the teacher-forced predicted codes end the pelvis, decoded by the frozen VQ-VAE. 0: off.
+    endpoint_weight: float = 0.0
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "betas", tuple(float(b) for b in self.betas))
@@ -152,8 +156,10 @@ class VLMTrainConfig:
             raise ValueError("vlm training: weight_decay must be >= 0 and betas two numbers in [0, 1)")
         if not self.grad_clip > 0.0:
             raise ValueError(f"vlm training: grad_clip must be > 0, got {self.grad_clip}")
-        if not (isinstance(self.target_weight, (int, float)) and 0.0 <= self.target_weight <= 100.0):
-            raise ValueError(f"vlm training: target_weight must be in [0, 100], got {self.target_weight!r}")
+        for name in ("target_weight", "endpoint_weight"):
+            weight = getattr(self, name)
+            if not (isinstance(weight, (int, float)) and not isinstance(weight, bool) and 0.0 <= weight <= 100.0):
+                raise ValueError(f"vlm training: {name} must be in [0, 100], got {weight!r}")
         if self.train_mode == "lora" and importlib.util.find_spec("peft") is None:
             raise ValueError("vlm training: train_mode 'lora' needs the peft package (pip install peft)")
         if not 0 <= self.seed < 2**63 or not 0 <= self.torch_threads <= 256:
@@ -370,6 +376,7 @@ class VLMTrainer:
                              f"modality 'text' and train_mode 'decoder'")
         generator.settings = dataclasses.replace(generator.settings, modality=cfg.modality)
         generator.freeze_vision()
+        generator.motion_tokenizer.requires_grad_(False)  # never trained here; the end-point loss reads through it
         if cfg.train_mode == "lora":
             generator.model = _with_lora(generator.model, cfg)
         if cfg.gradient_checkpointing:
@@ -449,7 +456,7 @@ class VLMTrainer:
         model.train()
         amp = cfg.autocast_dtype(self.device)
         self.optimizer.zero_grad(set_to_none=True)
-        loss_sum = target_sum = 0.0
+        loss_sum = target_sum = endpoint_sum = 0.0
         for batch, count in zip(batches, counts):
             target = batch.pop(TARGET_HEAD, None)
             with torch.autocast(self.device.type, dtype=amp) if amp else contextlib.nullcontext():
@@ -458,8 +465,13 @@ class VLMTrainer:
                 objective = loss
                 if target is not None:
                     target_loss = self._target_loss(batch, target, output)
-                    objective = loss + self.config.target_weight * target_loss
+                    objective = objective + cfg.target_weight * target_loss
                     target_sum += float(target_loss.detach()) * count
+                if cfg.endpoint_weight > 0:
+                    end_loss = endpoint_loss(output.logits, batch["labels"], self.generator.vocab,
+                                             self.generator.motion_tokenizer)
+                    objective = objective + cfg.endpoint_weight * end_loss
+                    endpoint_sum += float(end_loss.detach()) * count
             (objective * (count / total)).backward()
             loss_sum += float(loss.detach()) * count
         grad_norm = torch.nn.utils.clip_grad_norm_(list(self.parameters.values()), cfg.grad_clip)
@@ -470,6 +482,8 @@ class VLMTrainer:
                   "label_tokens": total, "tokens_per_s": tokens / max(seconds, 1e-9), "seconds": seconds}
         if self.target_head is not None:
             record["target_loss"] = target_sum / total
+        if cfg.endpoint_weight > 0:
+            record["endpoint_loss"] = endpoint_sum / total
         return record
 
     # -- logging -------------------------------------------------------------------------------
@@ -480,7 +494,7 @@ class VLMTrainer:
 
             self._writer = SummaryWriter(str(self.out_dir / "tensorboard"), purge_step=self.step)
         self._writer.add_scalar("loss/train", record["loss"], self.step)
-        for name in ("lr", "grad_norm", "tokens_per_s", "target_loss"):
+        for name in ("lr", "grad_norm", "tokens_per_s", "target_loss", "endpoint_loss"):
             if name in record:
                 self._writer.add_scalar(f"train/{name}", record[name], self.step)
 
