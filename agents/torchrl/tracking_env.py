@@ -4,9 +4,11 @@ Batch size ``[num_envs]``; observation keys ``policy`` and ``critic`` (the asymm
 (num_envs, 1), and ``done`` / ``terminated`` / ``truncated`` (num_envs, 1) bool. Finished sub-envs
 are reset through TorchRL's ``"_reset"`` mask (the native env's partial reset, so that the other rows
 keep their observation exactly). Episode summaries and reward terms are read from ``native``
-(``drain_episodes``, ``drain_reward_terms``), as the trainer does. Works on either physics backend
-(``TrackingEnvConfig(backend="warp")``); the observation and reward kernel runs on the host either way,
-so each step moves the action to the host and the observation to ``device``.
+(``drain_episodes``, ``drain_reward_terms``), as the trainer does. Works on either physics backend.
+With ``TrackingEnvConfig(backend="warp")`` it steps on the warp device by default (``device_step``:
+the native env's ``step_device`` / ``reset_device``, tensors kept where the worlds are, ``device``
+ignored); otherwise, and with ``device_step=False``, the observation and reward kernel runs on the
+host, so each step moves the action to the host and the observation to ``device``.
 """
 
 from __future__ import annotations
@@ -28,8 +30,15 @@ class TrackingTorchEnv(EnvBase):
     """``num_envs`` G1 tracking environments as one TorchRL env (see the module doc)."""
 
     def __init__(self, num_envs: int, config: TrackingEnvConfig | None = None, motions=None,
-                 device: str | torch.device = "cpu") -> None:
+                 device: str | torch.device = "cpu", device_step: bool | None = None) -> None:
+        config = config or TrackingEnvConfig()
+        on_device = config.backend == "warp" if device_step is None else bool(device_step)
+        if on_device and config.backend != "warp":
+            raise ValueError("device_step needs TrackingEnvConfig(backend='warp')")
+        if on_device:  # the worlds' device ("cpu" or "cuda:N"), as torch names it
+            device = config.warp_device if config.warp_device.startswith("cuda") else "cpu"
         super().__init__(device=device, batch_size=torch.Size([num_envs]))
+        self.device_step = on_device
         self.native = G1InteractiveTrackingVectorEnv(num_envs, config, motions, autoreset_mode=AutoresetMode.DISABLED)
         spaces = self.native.single_observation_space
         n = num_envs
@@ -52,18 +61,29 @@ class TrackingTorchEnv(EnvBase):
         return {key: torch.as_tensor(obs[key], device=self.device) for key in ("policy", "critic")}
 
     def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
-        options = None
+        mask = None
         if tensordict is not None and "_reset" in tensordict.keys():
-            options = {"reset_mask": tensordict["_reset"].reshape(-1).cpu().numpy()}
-        obs, _ = self.native.reset(options=options)
+            mask = tensordict["_reset"].reshape(-1)
+        if self.device_step:
+            policy, critic = self.native.reset_device(mask)
+            observation = {"policy": policy, "critic": critic}
+        else:
+            options = None if mask is None else {"reset_mask": mask.cpu().numpy()}
+            observation = self._observation(self.native.reset(options=options)[0])
         false = torch.zeros((*self.batch_size, 1), dtype=torch.bool, device=self.device)
-        return TensorDict({**self._observation(obs), **{key: false.clone() for key in DONE_KEYS}},
+        return TensorDict({**observation, **{key: false.clone() for key in DONE_KEYS}},
                           batch_size=self.batch_size, device=self.device)
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
+        column = (-1, 1)
+        if self.device_step:
+            policy, critic, reward, terminated, truncated = self.native.step_device(tensordict["action"].detach())
+            out = {"policy": policy, "critic": critic, "reward": reward.to(torch.float32).reshape(column),
+                   "terminated": terminated.reshape(column), "truncated": truncated.reshape(column)}
+            out["done"] = out["terminated"] | out["truncated"]
+            return TensorDict(out, batch_size=self.batch_size, device=self.device)
         action = tensordict["action"].detach().to("cpu", torch.float64).numpy()
         obs, reward, terminated, truncated, _ = self.native.step(action)
-        column = (-1, 1)
         out = {
             **self._observation(obs),
             "reward": torch.as_tensor(reward, dtype=torch.float32, device=self.device).reshape(column),
@@ -75,7 +95,10 @@ class TrackingTorchEnv(EnvBase):
 
     def _set_seed(self, seed: int | None) -> None:
         # Sub-env i draws from seed + i, as the Gymnasium vector env seeded with ``seed``.
-        self.native.reset(seed=seed)
+        if self.device_step:
+            self.native.reset_device(seed=seed)
+        else:
+            self.native.reset(seed=seed)
 
     def close(self, *, raise_if_closed: bool = True) -> None:
         self.native.close()

@@ -99,9 +99,14 @@ def load_motions(config: TrackingEnvConfig, motions=None) -> list[MotionClip]:
 
 def termination_names(result: StepResult) -> np.ndarray:
     """(B,) str: why each episode ended (the first failure, else the time-out), "" while it runs."""
-    names = np.full(len(result.terminated), "", dtype=object)
-    for name, flags in reversed([*result.failures.items(), *result.time_outs.items()]):
-        names[flags] = name
+    return flag_termination_names(result.flags)
+
+
+def flag_termination_names(flags: np.ndarray) -> np.ndarray:
+    """:func:`termination_names` of (B, len(FLAG_NAMES)) 0/1 flags."""
+    names = np.full(len(flags), "", dtype=object)
+    for name in reversed((*term_terms.FAILURE_NAMES, *term_terms.TIME_OUT_NAMES)):
+        names[flags[:, FLAG_NAMES.index(name)] > 0] = name
     return names.astype(str)
 
 
@@ -350,14 +355,16 @@ class TrackingCore:
         self._count_metric_steps(active)
         return self._result(obs, out, rngs)
 
-    def _apply_pushes(self, active: np.ndarray | None, rngs) -> None:
+    def _apply_pushes(self, active: np.ndarray | None, rngs, kick=None) -> None:
+        """The due pushes, each a ``kick(env, delta)`` (default: the physics' ``add_root_velocity``)."""
         cfg = self.config.domain_randomization
         if not (cfg.enabled and cfg.pushes) or rngs is None:
             return
+        kick = self.physics.add_root_velocity if kick is None else kick
         active = np.ones(self.num_envs, dtype=bool) if active is None else active
         due = active & (self.push_countdown == 0)
         for i in np.flatnonzero(due):
-            self.physics.add_root_velocity(i, dr.sample_push(rngs[i], cfg))
+            kick(i, dr.sample_push(rngs[i], cfg))
             self.push_countdown[i] = dr.sample_push_interval(rngs[i], cfg, self.config.control_dt)
         self.push_countdown = np.where(active & (self.push_countdown > 0), self.push_countdown - 1,
                                        self.push_countdown)

@@ -15,17 +15,19 @@ batched object here: a method runs once, for all of them.
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
+import torch
 from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from zerowbc_envs.tasks.tracking.config import TrackingEnvConfig
-from zerowbc_envs.tasks.tracking.core import StepResult, TrackingCore, termination_names
+from zerowbc_envs.tasks.tracking.core import StepResult, TrackingCore, flag_termination_names, termination_names
 from zerowbc_envs.tasks.tracking.env import action_space, observation_space, observation_structure
 from zerowbc_envs.tasks.tracking.kernel import METRIC_COLUMNS
 from zerowbc_envs.tasks.tracking.rendering import OffscreenRenderer
@@ -95,6 +97,9 @@ class G1InteractiveTrackingVectorEnv(VectorEnv):
         self._renderer: OffscreenRenderer | None = None
         # A copy of the observation last returned: rows that a partial reset leaves alone return it again.
         self._last_obs: dict[str, np.ndarray] | None = None
+        self._device = None  # DeviceTracking, from the first reset_device on (the warp backend)
+        self._device_term_sums = None
+        self._last_device_obs = None
 
     def reset(self, *, seed: int | list[int | None] | None = None, options: dict | None = None):
         """Reset every sub-environment, or those of ``options["reset_mask"]`` (num_envs,) bool.
@@ -102,11 +107,8 @@ class G1InteractiveTrackingVectorEnv(VectorEnv):
         After a partial reset the rows outside the mask are exactly the observation they last
         returned (observation noise included), their random streams untouched.
         """
-        if seed is not None:
-            seeds = [seed + i for i in range(self.num_envs)] if isinstance(seed, int) else list(seed)
-            if len(seeds) != self.num_envs:
-                raise ValueError(f"got {len(seeds)} seeds for {self.num_envs} environments")
-            self._rngs = [seeding.np_random(s)[0] if s is not None else rng for s, rng in zip(seeds, self._rngs)]
+        self._refuse_host_step()
+        self._seed(seed)
         mask = np.ones(self.num_envs, dtype=bool)
         if options and "reset_mask" in options:
             mask = np.asarray(options["reset_mask"], dtype=bool)
@@ -122,11 +124,19 @@ class G1InteractiveTrackingVectorEnv(VectorEnv):
         self._remember(obs)
         return obs, self._reset_info(mask)
 
+    def _seed(self, seed: int | list[int | None] | None) -> None:
+        if seed is not None:
+            seeds = [seed + i for i in range(self.num_envs)] if isinstance(seed, int) else list(seed)
+            if len(seeds) != self.num_envs:
+                raise ValueError(f"got {len(seeds)} seeds for {self.num_envs} environments")
+            self._rngs = [seeding.np_random(s)[0] if s is not None else rng for s, rng in zip(seeds, self._rngs)]
+
     def _remember(self, obs: dict[str, np.ndarray]) -> None:
         # A copy, so that a caller editing the returned arrays in place does not change what comes back.
         self._last_obs = {key: value.copy() for key, value in obs.items()}
 
     def step(self, actions):
+        self._refuse_host_step()
         core = self.core
         resetting = self._autoreset.copy()
         if resetting.any():
@@ -195,6 +205,9 @@ class G1InteractiveTrackingVectorEnv(VectorEnv):
 
     def drain_reward_terms(self) -> dict[str, float]:
         """Mean raw value of every active reward term over the steps since the last call."""
+        if self._device_term_sums is not None:
+            self._term_sums += self._device_term_sums.cpu().numpy()
+            self._device_term_sums.zero_()
         means = self._term_sums / max(self._term_steps, 1)
         self._term_sums[:] = 0.0
         self._term_steps = 0
@@ -208,6 +221,7 @@ class G1InteractiveTrackingVectorEnv(VectorEnv):
     def episode_steps(self) -> np.ndarray:
         """(num_envs,) int64 control steps of the running episodes (a copy); the time limit truncates at
         ``config.max_episode_steps``."""
+        self._host_view()
         return self.core.step_count.copy()
 
     def set_episode_steps(self, steps: np.ndarray) -> None:
@@ -221,10 +235,86 @@ class G1InteractiveTrackingVectorEnv(VectorEnv):
             raise ValueError(f"episode steps must lie in [0, {limit}) (max_episode_steps), got "
                              f"{steps.min()}..{steps.max()}")
         self.core.step_count[:] = steps
+        if self._device is not None:
+            self._device.cursor[:, 3] = torch.as_tensor(steps, device=self._device.device)
 
     def reference_action(self) -> np.ndarray:
         """(num_envs, 29) reference-feedforward baseline actions (PD-track the next reference frame)."""
+        self._host_view()
         return self.core.feedforward_action().astype(np.float32)
+
+    # ------------------------------------------------------------------ stepping on the device (warp backend)
+    def reset_device(self, mask=None, seed: int | list[int | None] | None = None,
+                     dtype: torch.dtype | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+        """:meth:`reset` for :meth:`step_device`: resets every sub-environment, or those of ``mask`` (num_envs,)
+        bool (a tensor or array), on the host and copies their state to the device. Returns ``(policy,
+        critic)`` tensors on the device; the other rows are exactly what they last returned. From the
+        first call on, the env steps only on the device (``step`` and ``reset`` refuse). ``dtype``: of the
+        device computation, fixed at the first call (default float32, the worlds'; see device_step.py)."""
+        from zerowbc_envs.tasks.tracking.device_step import DeviceTracking
+
+        self._seed(seed)
+        if self._device is None:
+            # The noise generator's seed from a copy of sub-env 0's stream: its own draws stay the host's.
+            noise_seed = int(copy.deepcopy(self._rngs[0]).integers(2**62))
+            self._device = DeviceTracking(self.core, seed=noise_seed, dtype=dtype)
+            self._device_term_sums = torch.zeros(len(KERNEL_TERMS), dtype=self._device.dtype,
+                                                 device=self._device.device)
+        dev = self._device
+        if mask is None:
+            mask = np.ones(self.num_envs, dtype=bool)
+        else:
+            mask = mask.detach().cpu().numpy() if isinstance(mask, torch.Tensor) else np.asarray(mask)
+            mask = mask.astype(bool).reshape(self.num_envs)
+        env_ids = np.flatnonzero(mask)
+        self.core.reset_envs(env_ids, self._rngs)
+        dev.push(env_ids)
+        rows = torch.as_tensor(mask, device=dev.device)
+        policy, critic = dev.observe(rows)
+        if self._last_device_obs is not None:
+            last_policy, last_critic = self._last_device_obs
+            policy = torch.where(rows[:, None], policy, last_policy)
+            critic = torch.where(rows[:, None], critic, last_critic)
+        self._last_device_obs = (policy, critic)
+        return policy, critic
+
+    def step_device(self, actions: torch.Tensor):
+        """One control step of every sub-environment on the warp device: ``(policy, critic, reward, terminated,
+        truncated)`` torch tensors there (the last three (num_envs,)). Needs ``autoreset_mode=DISABLED`` and
+        :meth:`reset_device` first; the caller resets finished sub-environments with ``reset_device(mask)``.
+
+        Per step one (num_envs,) bool crosses to the host (which episodes ended, for the host's resets and
+        episode summaries) and, when some did, their counters and metric sums. Reward terms and episode
+        summaries reach :meth:`drain_reward_terms` and :meth:`drain_episodes` as on the host step.
+        """
+        if self.autoreset_mode != AutoresetMode.DISABLED:
+            raise ValueError("step_device needs autoreset_mode=DISABLED (the caller resets with reset_device)")
+        if self._device is None:
+            raise ValueError("call reset_device before step_device")
+        dev = self._device
+        result = dev.step(actions, self._rngs)
+        self._device_term_sums += result.terms.sum(0)
+        self._term_steps += self.num_envs
+        finished = (result.terminated | result.truncated).cpu().numpy()
+        if finished.any():
+            env_ids = np.flatnonzero(finished)
+            dev.pull(env_ids)
+            flags = result.flags[torch.as_tensor(env_ids, device=dev.device)].cpu().numpy()
+            names, terminated = np.full(self.num_envs, "", dtype=object), np.zeros(self.num_envs, dtype=bool)
+            names[env_ids], terminated[env_ids] = flag_termination_names(flags), flags[:, 0] > 0
+            episode = self._episodes(finished, terminated, names.astype(str))
+            self._episode_log.append({key: value[finished] for key, value in episode.items() if key != "done"})
+        self._last_device_obs = (result.policy, result.critic)
+        return result.policy, result.critic, result.reward, result.terminated, result.truncated
+
+    def _refuse_host_step(self) -> None:
+        if self._device is not None:
+            raise ValueError("this env steps on the device since reset_device: use reset_device and step_device")
+
+    def _host_view(self) -> None:
+        """After device steps: bring the host core's per-environment counters and actions up to date."""
+        if self._device is not None:
+            self._device.pull()
 
     @property
     def clip_names(self) -> tuple[str, ...]:
@@ -273,6 +363,7 @@ class G1InteractiveTrackingVectorEnv(VectorEnv):
             gym.logger.warn("render() needs render_mode='rgb_array'")
             return None
         core = self.core
+        self._host_view()
         if self._renderer is None:
             height, width = self.config.render_size
             self._renderer = OffscreenRenderer(core.physics.models[0], height, width)

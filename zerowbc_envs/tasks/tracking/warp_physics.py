@@ -44,6 +44,9 @@ not read (``UNUSED_DERIVED_FIELDS``) stay the base model's.
 
 **Host copies.** ``buffer`` (float64, [qpos | qvel | sensordata]) is filled from one device-to-host
 copy per step; :meth:`device_state` gives the same rows as a torch tensor on the device.
+:meth:`step_device` takes the controls as a torch tensor on the device and copies nothing back: the
+host's rows and controls lag until :meth:`sync_host`, which every host read here (``step``,
+``datas``, ``refresh``) calls first, so the two kinds of step can be mixed.
 ``datas[i]`` is a host MjData rebuilt on access after world i stepped: qpos/qvel from ``buffer``,
 the last control and time, then C ``mj_forward`` (about the cost of one C physics step, no device
 transfer), for rendering and inspection. Edits to it reach the world only through ``refresh(i)``;
@@ -213,6 +216,7 @@ class WarpPhysics:
             self._diverged = wp.zeros(num_envs, dtype=int)
             self._qpos_in = wp.zeros((num_envs, nq), dtype=float)
             self._qvel_in = wp.zeros((num_envs, nv), dtype=float)
+            self._ctrl_in = wp.zeros((num_envs, model.nu), dtype=float)
             self._write_mask = wp.zeros(num_envs, dtype=wp.bool)
             self._reset_mask = wp.zeros(num_envs, dtype=wp.bool)
             self._keep_mask = wp.zeros(num_envs, dtype=wp.bool)
@@ -232,6 +236,7 @@ class WarpPhysics:
         self._ctrl = np.zeros((num_envs, model.nu), dtype=np.float32)
         self._time = np.zeros(num_envs)
         self._synced = np.zeros(num_envs, dtype=bool)  # host MjData matches the world
+        self._host_stale = False  # step_device ran: buffer and _ctrl lag the device until sync_host
         self._control_dt = decimation * model.opt.timestep
         self._pool = None
         self.set_num_threads(num_threads)
@@ -293,6 +298,7 @@ class WarpPhysics:
         whole batch was stepped and copied to ``buffer``.
         """
         ctrl = np.asarray(ctrl)
+        self.sync_host()  # rows that this step leaves alone keep their host copy
         if active is not None and active.all():
             active = None
         if active is None or active.any():
@@ -306,6 +312,57 @@ class WarpPhysics:
             self._check_stable(rows, stepped)
         if after_chunk is not None:
             self._run_chunks(after_chunk)
+
+    def step_device(self, ctrl):
+        """Advance every world by one control step with controls ``ctrl`` (B, nu), a torch tensor on the warp
+        device; nothing crosses to the host. Returns (B,) bool on the device: the worlds that diverged (reset on
+        the device) or overflowed a pool this step, the ``unstable`` of :meth:`step`. ``buffer`` and the host
+        MjDatas are brought up to date by :meth:`sync_host` (what every host read here calls first)."""
+        import torch
+
+        with wp.ScopedDevice(self.device):
+            self._flush()
+            self._ctrl_in.assign(wp.from_torch(ctrl.detach().to(torch.float32).contiguous()))
+            wp.copy(self.warp_data.ctrl, self._ctrl_in)
+            self._advance_all()
+            self._pack()
+        self._time += self._control_dt
+        self._synced[:] = False
+        self._host_stale = True
+        flags = wp.to_torch(self._rows)[:, self._ncols:]
+        overflow = flags[:, 0].to(torch.int64)
+        return (flags[:, 1] != 0) | (overflow & int(mjw.OverflowType.BADQACC) != 0) | (overflow & _POOL_OVERFLOWS != 0)
+
+    def add_root_velocity_device(self, env: int, delta: np.ndarray) -> None:
+        """:meth:`add_root_velocity` on the device (no host sync): the kick is added to the world's qvel there
+        and every world's velocity-stage quantities are recomputed before the next step. Until that step,
+        ``buffer`` and ``datas`` (after :meth:`sync_host`) show the world before the kick."""
+        import torch
+
+        with wp.ScopedDevice(self.device):
+            self._flush()  # a queued state comes first, as on the host
+            qvel = wp.to_torch(self.warp_data.qvel)
+            columns = torch.as_tensor(np.asarray(self.indices.root_qvel), device=qvel.device)
+            # Summed in float64 and rounded once, as the host path's kick reaches the world.
+            kick = torch.as_tensor(delta, dtype=torch.float64, device=qvel.device)
+            qvel[env, columns] = (qvel[env, columns].double() + kick).to(qvel.dtype)
+        self._needs_step1 = True
+        self._synced[env] = False
+        self._host_stale = True
+
+    def sync_host(self) -> None:
+        """After :meth:`step_device`: copy the device's rows into ``buffer`` and its controls into the host's
+        (one transfer of every world), except for worlds with a queued state; flag the worlds that diverged or
+        overflowed in the last step in ``unstable``."""
+        if not self._host_stale:
+            return
+        self._host_stale = False
+        with wp.ScopedDevice(self.device):
+            rows, ctrl = self._rows.numpy(), self.warp_data.ctrl.numpy()
+        fresh = ~self._pending_write  # a queued state (a reset since) is newer than the device's row
+        np.copyto(self.buffer, rows[:, :self._ncols], where=fresh[:, None])
+        self._ctrl[fresh] = ctrl[fresh]
+        self._check_stable(rows, fresh)
 
     def close(self) -> None:
         if self._pool is not None:
@@ -365,12 +422,12 @@ class WarpPhysics:
                 # mj_resetData's counterpart: zero warm start, time, forces, sensors of those worlds.
                 self._reset_mask.assign(self._pending_reset)
                 mjw.reset_data(m, d, reset=self._reset_mask)
-            d.ctrl.assign(self._ctrl)  # reset_data zeroed the reset worlds' controls
             self._write_mask.assign(self._pending_write)
             self._qpos_in.assign(self._pending_qpos)
             self._qvel_in.assign(self._pending_qvel)
-            wp.launch(_copy_rows_where, dim=self._qpos_in.shape, inputs=[self._write_mask, self._qpos_in, d.qpos])
-            wp.launch(_copy_rows_where, dim=self._qvel_in.shape, inputs=[self._write_mask, self._qvel_in, d.qvel])
+            self._ctrl_in.assign(self._ctrl)  # only the written worlds' rows are copied (reset_data zeroed theirs)
+            for source, target in ((self._qpos_in, d.qpos), (self._qvel_in, d.qvel), (self._ctrl_in, d.ctrl)):
+                wp.launch(_copy_rows_where, dim=source.shape, inputs=[self._write_mask, source, target])
             self._pending_write[:] = False
             self._pending_reset[:] = False
             self._needs_step1 = True
@@ -380,7 +437,7 @@ class WarpPhysics:
             self._needs_step1 = False
 
     def _advance(self, ctrl: np.ndarray, active: np.ndarray | None) -> None:
-        m, d = self.warp_model, self.warp_data
+        d = self.warp_data
         self._flush()
         if active is None:
             self._ctrl[:] = ctrl
@@ -389,6 +446,17 @@ class WarpPhysics:
             for kept, live in self._kept:
                 wp.copy(kept, live)
         d.ctrl.assign(self._ctrl)
+        self._advance_all()
+        if active is not None:
+            # The inactive worlds were stepped with the rest (warp steps all): put them back.
+            self._keep_mask.assign(~active)
+            for kept, live in self._kept:
+                wp.launch(_copy_rows_where, dim=live.shape, inputs=[self._keep_mask, kept, live])
+            self._needs_step1 = True
+
+    def _advance_all(self) -> None:
+        """Every world by one control step from the controls already on the device."""
+        m, d = self.warp_model, self.warp_data
         d.overflow.zero_()  # the flags read after this step are this step's
         self._diverged.zero_()
         mjw.step2(m, d)
@@ -397,12 +465,6 @@ class WarpPhysics:
             mjw.step(m, d)
             self._check_diverged()
         mjw.step1(m, d)
-        if active is not None:
-            # The inactive worlds were stepped with the rest (warp steps all): put them back.
-            self._keep_mask.assign(~active)
-            for kept, live in self._kept:
-                wp.launch(_copy_rows_where, dim=live.shape, inputs=[self._keep_mask, kept, live])
-            self._needs_step1 = True
 
     def _check_diverged(self) -> None:
         d = self.warp_data
@@ -432,6 +494,7 @@ class WarpPhysics:
         self.unstable |= diverged | overflowed
 
     def _sync_host(self, env: int) -> None:
+        self.sync_host()
         if self._synced[env]:
             return
         data = self._host_datas[env]
