@@ -192,7 +192,10 @@ def build_parser() -> argparse.ArgumentParser:
                        help="floor every step reward at 0 (only-positive rewards; the paper does not); default: the "
                             "resumed run's setting, else on")
     train.add_argument("--device", help="where the networks and the update run: cpu (default), cuda or cuda:N; "
-                                        "physics stays on the CPU")
+                                        "physics stays on the CPU unless --physics warp")
+    train.add_argument("--physics", choices=["mujoco", "warp"],
+                       help="mujoco (default: C MuJoCo on the CPU cores) or warp (MuJoCo Warp worlds on --device, "
+                            "the env stepping there)")
     train.add_argument("--kl-adapt", dest="kl_adapt", choices=["minibatch", "update"],
                        help="adapt the learning rate after every minibatch (rsl_rl, default) or once per iteration "
                             "on the mean KL")

@@ -32,3 +32,15 @@ def test_a_missing_gpu_is_one_line_and_status_2(tmp_path, capsys, load_benchmark
         pytest.skip("this machine has a GPU")
     assert load_benchmark("gpu_train").main(["--device", "cuda", "--out", str(tmp_path)]) == 2
     assert "no GPU" in capsys.readouterr().err
+
+
+@pytest.mark.skipif(__import__("importlib").util.find_spec("mujoco_warp") is None, reason="mujoco_warp not installed")
+def test_the_lease_on_warp_physics_checks_it_against_c_mujoco(tmp_path, load_benchmark):
+    script = load_benchmark("gpu_train")
+    assert script.main(["--device", "cpu", "--out", str(tmp_path), "--worlds", "4", "--budget-s", "1",
+                        "--torch-threads", "1", "--physics", "warp", "--no-torch-step"]) == 0
+    report = json.loads((tmp_path / "report.json").read_text())
+    check = report["physics_check"]
+    assert check["ok"] and check["same_terminations"] and check["max_obs_gap"] <= 1e-3
+    assert check["max_reward_gap"] <= 1e-5
+    assert report["throughput"][0]["physics"] == "warp" and report["training"]["config"]["physics"] == "warp"

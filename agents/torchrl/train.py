@@ -127,6 +127,9 @@ class TrainConfig:
     # Where the networks, the rollout batch and the update live; physics stays on the CPU (MuJoCo's C
     # backend, one thread per core), so a GPU machine trains with its cores stepping and its GPU learning.
     device: str = "cpu"
+    # The physics: "mujoco" (C MuJoCo on the host's cores) or "warp" (MuJoCo Warp worlds on ``device``; the env
+    # steps there, observations and rewards stay tensors on it: zerowbc_envs.tasks.tracking.device_step).
+    physics: str = "mujoco"
     # Data-parallel under torchrun (agents.torchrl.distributed): num_envs is per rank, so an iteration
     # collects world size x num_envs x steps_per_env steps; rank 0 checkpoints and logs.
     distributed: bool = False
@@ -173,6 +176,8 @@ class TrainConfig:
             raise ValueError(f"lr_bounds must be LOW HIGH with 0 < LOW <= HIGH, got {low} {high}")
         if not low <= self.learning_rate <= high:
             raise ValueError(f"learning_rate {self.learning_rate} lies outside lr_bounds {self.lr_bounds}")
+        if self.physics not in ("mujoco", "warp"):
+            raise ValueError(f"physics must be 'mujoco' or 'warp', got {self.physics!r}")
         if self.kl_adapt not in ("minibatch", "update"):
             raise ValueError(f"kl_adapt must be 'minibatch' or 'update', got {self.kl_adapt!r}")
         if (self.num_envs * self.steps_per_env) % self.minibatches:
@@ -285,6 +290,9 @@ class Trainer:
                 torch.set_num_threads(cores)
             if self.device.type == "cuda":
                 self.device = torch.device("cuda", self.group.local_rank)
+        if config.physics == "warp":  # the worlds live where the networks do
+            env_config = dataclasses.replace(env_config, backend="warp",
+                                             warp_device=str(self.device) if self.device.type == "cuda" else "cpu")
         torch.manual_seed(config.seed)
         self.env = TrackingTorchEnv(config.num_envs, env_config, device=self.device)
         self.native = self.env.native

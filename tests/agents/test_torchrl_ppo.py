@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import importlib.util
 import json
 
 import numpy as np
@@ -368,3 +369,18 @@ def test_collection_runs_torch_at_its_own_thread_count(tmp_path):
     assert seen == {"collect": {1}, "update": {2}} and after == 2
     with pytest.raises(ValueError, match="collection_threads"):
         TrainConfig(collection_threads=0)
+
+
+@pytest.mark.skipif(importlib.util.find_spec("mujoco_warp") is None, reason="mujoco_warp not installed")
+def test_training_on_warp_steps_the_env_on_the_device(tmp_path):
+    trainer = Trainer(TrainConfig(**SMALL, iterations=2, out_dir=str(tmp_path), physics="warp", tensorboard=False))
+    assert trainer.env.device_step and trainer.native.core.config.backend == "warp"
+    history = trainer.train(progress=False)
+    trainer.close()
+    assert len(history) == 2
+    for stats in history:
+        for key in ("policy_loss", "value_loss", "kl", "reward"):
+            assert np.isfinite(stats[key]), key
+    assert all(np.isfinite(v) for k, v in history[-1].items() if k.startswith("reward_terms/"))
+    with pytest.raises(ValueError, match="physics must be"):
+        TrainConfig(physics="isaac")

@@ -219,7 +219,8 @@ def test_a_changed_model_reaches_its_world_alone(starts, warp, monkeypatch, shar
     _place(warp, starts[1])
     warp.step(ctrl)  # uploads what earlier tests left queued
     before = {name: getattr(warp.warp_model, name).numpy().copy() for name in PER_WORLD_FIELDS}
-    dr.apply_params(warp.own_model(2), model, dataclasses.replace(nominal, friction=0.3, torso_added_mass=1.5))
+    # A NumPy index, as the core's partial resets give it (warp's row slices once refused those).
+    dr.apply_params(warp.own_model(np.int64(2)), model, dataclasses.replace(nominal, friction=0.3, torso_added_mass=1.5))
     mujoco.mj_setConst(warp.models[2], warp.datas[2])
     _place(warp, starts[1])
     warp.step(ctrl)

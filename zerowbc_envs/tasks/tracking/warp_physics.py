@@ -404,7 +404,7 @@ class WarpPhysics:
         """Give the device the queued model rows and states; afterwards every world is post-step1."""
         m, d = self.warp_model, self.warp_data
         if self._models_to_push:
-            envs = sorted(self._models_to_push)
+            envs = sorted(int(env) for env in self._models_to_push)  # numpy ints break warp slicing
             for env in envs:
                 for name, rows in self._field_rows.items():
                     rows[env] = getattr(self.models[env], name)
