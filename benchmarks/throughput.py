@@ -12,6 +12,8 @@ Measured side by side in one run, on the same states:
 5. with ``--warp``: the MuJoCo Warp physics (``TrackingEnvConfig(backend="warp")``) against the C
    stepper at the same batch, from the same states and controls, interleaved. On warp's "cpu"
    device this is the correctness path (float32 kernels run one thread at a time), not a speed path.
+   Then the whole env step at that batch, interleaved: C MuJoCo, warp stepped from the host (actions
+   and observations as NumPy arrays), and warp stepped on its device (``step_device``: tensors there).
 
 Run: ``python benchmarks/throughput.py [--steps 2000] [--batch-sizes 1 8 32 64 128] [--scene-batch 32]
 [--warp [--warp-batch 32] [--warp-device cpu]]``.
@@ -274,6 +276,48 @@ def warp_physics(num_envs: int, steps: int, seed: int, device: str = "cpu", roun
             "control_steps": per_round * rounds}
 
 
+def warp_env_step(num_envs: int, steps: int, seed: int, device: str = "cpu", rounds: int = 5) -> dict[str, float]:
+    """Env steps/s of the whole vector env step at ``num_envs``: C MuJoCo, warp from the host, warp on its device.
+
+    Each of ``rounds`` interleaved rounds steps every env ``steps // rounds`` times with the same actions
+    from a reset; no episode is reset inside a round (a fall only ends its episode's rewards). Medians.
+    """
+    import torch
+    from gymnasium.vector import AutoresetMode
+
+    from zerowbc_envs.tasks.tracking.config import TrackingEnvConfig
+    from zerowbc_envs.tasks.tracking.vector_env import G1InteractiveTrackingVectorEnv
+
+    def make(backend: str):
+        config = TrackingEnvConfig(backend=backend, warp_device=device)
+        return G1InteractiveTrackingVectorEnv(num_envs, config, autoreset_mode=AutoresetMode.DISABLED)
+
+    envs = {"C MuJoCo": make("mujoco"), "warp, host step": make("warp"), "warp, device step": make("warp")}
+    actions = np.random.default_rng(seed).uniform(-0.2, 0.2, (num_envs, 29)).astype(np.float32)
+    device_actions = torch.as_tensor(actions)
+    per_round = max(steps // rounds, 1)
+    times: dict[str, list[float]] = {name: [] for name in envs}
+    for _ in range(rounds + 1):  # the first round compiles and warms up
+        for name, env in envs.items():
+            on_device = name == "warp, device step"
+            if on_device:
+                env.reset_device(seed=seed)
+                device_actions = device_actions.to(env._device.device)
+            else:
+                env.reset(seed=seed)
+            start = time.perf_counter()
+            for _ in range(per_round):
+                if on_device:
+                    env.step_device(device_actions)
+                else:
+                    env.step(actions)
+            times[name].append(time.perf_counter() - start)
+    for env in envs.values():
+        env.close()
+    rate = {name: num_envs * per_round / float(np.median(t[1:])) for name, t in times.items()}
+    return {"rates": rate, "control_steps": per_round * rounds}
+
+
 TORCH_STEP_ATOL = 1e-9  # float64 on both sides, the same operations: measured <= 2.2e-16
 
 
@@ -448,6 +492,12 @@ def main() -> None:
               f"interleaved rounds): C MuJoCo ({warp['c_threads']} threads) {warp['c_steps_per_s']:.0f} env steps/s, "
               f"MuJoCo Warp on {args.warp_device} {warp['warp_steps_per_s']:.0f} env steps/s, warp / C = "
               f"{warp['warp_over_c']:.4f}; largest qpos gap after a round {warp['qpos_gap']:.1e}")
+        step = warp_env_step(args.warp_batch, args.vector_steps, args.seed, args.warp_device)
+        c_rate = step["rates"]["C MuJoCo"]
+        print(f"\nthe whole env step, {args.warp_batch} robots, {step['control_steps']} control steps (medians of "
+              "interleaved rounds):\n\n| path | env steps/s | / C MuJoCo |\n|---|---:|---:|")
+        for name, rate in step["rates"].items():
+            print(f"| {name} | {rate:.0f} | {rate / c_rate:.4f} |")
     if args.torch_step is not None:
         print(f"\nthe step kernel's evaluation, numba (1 thread) against torch_step on {args.torch_device} "
               "(medians of 5 interleaved rounds):\n")
