@@ -21,7 +21,7 @@ baseline (generation.vlm.loading); a model never sees an input its training with
 (MotionTokenLM.model_inputs).
 
     python benchmarks/generation_table.py --dataset outputs/egosynth_v1 \\
-        --generator "ours=runs/vlm_stage2/final" --generator "ours, text withheld=runs/vlm_stage2/final@text" \\
+        --generator "ours=runs/vlm_stage2/final" --generator "ours, image withheld=runs/vlm_stage2/final@text" \\
         [--per-set 128] [--out outputs/generation_table]
 
 Prints markdown and writes ``generation.csv`` and ``table.md`` under --out.

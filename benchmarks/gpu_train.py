@@ -110,7 +110,7 @@ def stepping_rate(worlds: int, physics: str = "mujoco", device: str = "cpu", ste
     actions = rng.normal(size=(worlds, 29)).astype(np.float32)
     if physics == "warp":
         env.reset_device(seed=0)
-        actions = torch.as_tensor(actions, device=env._device.device)
+        actions = torch.as_tensor(actions, device=env.device_tracking.device)
 
         def step():
             *_, terminated, truncated = env.step_device(actions)
@@ -162,7 +162,7 @@ def check_physics(device: str, worlds: int = 8, steps: int = 20) -> dict:
     for _ in range(steps):
         action = (c.reference_action() + rng.normal(0.0, 0.1, (worlds, 29))).astype(np.float32)
         obs, reward, terminated, truncated, _ = c.step(action)
-        _, critic, w_reward, w_terminated, w_truncated = w.step_device(torch.as_tensor(action, device=w._device.device))
+        _, critic, w_reward, w_terminated, w_truncated = w.step_device(torch.as_tensor(action, device=w.device_tracking.device))
         critic = critic.cpu().numpy()
         obs_gap = max(obs_gap, float(np.abs(critic[:, beside] - obs["critic"][:, beside]).max()))
         contact_gap = max(contact_gap, float(np.abs(critic[:, contact] - obs["critic"][:, contact]).max()))

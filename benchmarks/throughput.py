@@ -302,7 +302,7 @@ def warp_env_step(num_envs: int, steps: int, seed: int, device: str = "cpu", rou
             on_device = name == "warp, device step"
             if on_device:
                 env.reset_device(seed=seed)
-                device_actions = device_actions.to(env._device.device)
+                device_actions = device_actions.to(env.device_tracking.device)
             else:
                 env.reset(seed=seed)
             start = time.perf_counter()

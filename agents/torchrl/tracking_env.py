@@ -6,8 +6,8 @@ are reset through TorchRL's ``"_reset"`` mask (the native env's partial reset, s
 keep their observation exactly). Episode summaries and reward terms are read from ``native``
 (``drain_episodes``, ``drain_reward_terms``), as the trainer does. Works on either physics backend.
 With ``TrackingEnvConfig(backend="warp")`` it steps on the warp device by default (``device_step``:
-the native env's ``step_device`` / ``reset_device``, tensors kept where the worlds are, ``device``
-ignored); otherwise, and with ``device_step=False``, the observation and reward kernel runs on the
+the native env's ``step_device`` / ``reset_device``, tensors kept where the worlds are; a ``device``
+other than theirs is refused); otherwise, and with ``device_step=False``, the observation and reward kernel runs on the
 host, so each step moves the action to the host and the observation to ``device``.
 """
 
@@ -26,18 +26,31 @@ from zerowbc_envs.tasks.tracking.vector_env import G1InteractiveTrackingVectorEn
 DONE_KEYS = ("done", "terminated", "truncated")
 
 
+def _same_device(a: torch.device, b: torch.device) -> bool:
+    def index(d: torch.device) -> int:  # "cuda" is the current CUDA device
+        if d.index is not None:
+            return d.index
+        return torch.cuda.current_device() if d.type == "cuda" else 0
+
+    return a.type == b.type and index(a) == index(b)
+
+
 class TrackingTorchEnv(EnvBase):
     """``num_envs`` G1 tracking environments as one TorchRL env (see the module doc)."""
 
     def __init__(self, num_envs: int, config: TrackingEnvConfig | None = None, motions=None,
-                 device: str | torch.device = "cpu", device_step: bool | None = None) -> None:
+                 device: str | torch.device | None = None, device_step: bool | None = None) -> None:
         config = config or TrackingEnvConfig()
         on_device = config.backend == "warp" if device_step is None else bool(device_step)
         if on_device and config.backend != "warp":
             raise ValueError("device_step needs TrackingEnvConfig(backend='warp')")
         if on_device:  # the worlds' device ("cpu" or "cuda:N"), as torch names it
-            device = config.warp_device if config.warp_device.startswith("cuda") else "cpu"
-        super().__init__(device=device, batch_size=torch.Size([num_envs]))
+            worlds = torch.device(config.warp_device if config.warp_device.startswith("cuda") else "cpu")
+            if device is not None and not _same_device(torch.device(device), worlds):
+                raise ValueError(f"device {device} differs from the warp worlds' ({config.warp_device}), where a "
+                                 f"device-stepped env's tensors live; pass device_step=False to copy them")
+            device = worlds
+        super().__init__(device="cpu" if device is None else device, batch_size=torch.Size([num_envs]))
         self.device_step = on_device
         self.native = G1InteractiveTrackingVectorEnv(num_envs, config, motions, autoreset_mode=AutoresetMode.DISABLED)
         spaces = self.native.single_observation_space

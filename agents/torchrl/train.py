@@ -124,8 +124,8 @@ class TrainConfig:
     # took 0.45 ms per call instead of 0.04). The update keeps torch_threads. None: the update's count
     # (a CPU policy over thousands of envs on many cores needs them; on a GPU the policy runs there).
     collection_threads: int | None = 1
-    # Where the networks, the rollout batch and the update live; physics stays on the CPU (MuJoCo's C
-    # backend, one thread per core), so a GPU machine trains with its cores stepping and its GPU learning.
+    # Where the networks, the rollout batch and the update live. With physics "mujoco" the physics stays on the
+    # CPU (one thread per core), so a GPU machine trains with its cores stepping and its GPU learning.
     device: str = "cpu"
     # The physics: "mujoco" (C MuJoCo on the host's cores) or "warp" (MuJoCo Warp worlds on ``device``; the env
     # steps there, observations and rewards stay tensors on it: zerowbc_envs.tasks.tracking.device_step).

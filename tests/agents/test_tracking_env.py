@@ -65,3 +65,14 @@ def _with_reset(td, mask):
     td = td.clone()
     td["_reset"] = mask
     return td
+
+
+@pytest.mark.skipif(__import__("importlib").util.find_spec("mujoco_warp") is None, reason="mujoco_warp not installed")
+def test_a_device_stepped_env_refuses_another_device():
+    with pytest.raises(ValueError, match="differs from the warp worlds"):
+        TrackingTorchEnv(2, TrackingEnvConfig(backend="warp"), device="cuda:1")
+    env = TrackingTorchEnv(2, TrackingEnvConfig(backend="warp"), device="cpu")
+    assert env.device_step and env.device == torch.device("cpu")
+    env.close()
+    with pytest.raises(ValueError, match="needs TrackingEnvConfig"):
+        TrackingTorchEnv(2, TrackingEnvConfig(), device_step=True)

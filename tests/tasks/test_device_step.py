@@ -93,16 +93,17 @@ def test_the_vector_env_on_the_device_logs_the_host_steps_episodes():
 
 def test_device_stepping_refuses_what_it_cannot_do():
     env = G1InteractiveTrackingVectorEnv(2, _config())  # next-step autoreset
-    env.reset_device()
     with pytest.raises(ValueError, match="autoreset_mode=DISABLED"):
-        env.step_device(torch.zeros(2, 29))
-    with pytest.raises(ValueError, match="steps on the device"):
-        env.step(np.zeros((2, 29)))
+        env.reset_device()
     env.close()
     env = G1InteractiveTrackingVectorEnv(2, _config(), autoreset_mode=AutoresetMode.DISABLED)
     with pytest.raises(ValueError, match="reset_device before"):
         env.step_device(torch.zeros(2, 29))
     env.reset_device()
+    with pytest.raises(ValueError, match="steps on the device"):
+        env.step(np.zeros((2, 29)))
+    with pytest.raises(ValueError, match="dtype"):
+        env.reset_device(dtype=torch.float64)
     with pytest.raises(ValueError, match="NaN or infinite"):
         env.step_device(torch.full((2, 29), float("nan")))
     with pytest.raises(ValueError, match="shape"):
@@ -112,3 +113,58 @@ def test_device_stepping_refuses_what_it_cannot_do():
     with pytest.raises(ValueError, match="warp backend"):
         mujoco_env.reset_device()
     mujoco_env.close()
+
+
+def test_reset_observations_are_the_host_resets_with_contact_forces():
+    n = 3
+    host = G1InteractiveTrackingVectorEnv(n, _config(), autoreset_mode=AutoresetMode.DISABLED)
+    device = G1InteractiveTrackingVectorEnv(n, _config(), autoreset_mode=AutoresetMode.DISABLED)
+    expected, _ = host.reset(seed=4)
+    _, critic = device.reset_device(seed=4, dtype=torch.float64)
+    contact = host.core.critic_layout["foot_contact_forces"]
+    assert np.abs(expected["critic"][:, contact]).max() > 1.0  # standing robots press on the floor
+    np.testing.assert_allclose(critic.numpy(), expected["critic"], rtol=1e-6, atol=1e-6)
+    action = np.zeros((n, 29))
+    host.step(action)
+    device.step_device(torch.as_tensor(action))
+    mask = np.array([False, True, False])
+    expected, _ = host.reset(options={"reset_mask": mask})
+    _, critic = device.reset_device(torch.as_tensor(mask))
+    np.testing.assert_allclose(critic.numpy(), expected["critic"], rtol=1e-6, atol=1e-6)
+    host.close()
+    device.close()
+
+
+def test_seeding_repeats_the_device_noise():
+    config = dataclasses.replace(_config(), observation_noise=TrackingEnvConfig().observation_noise)
+    env = G1InteractiveTrackingVectorEnv(2, config, autoreset_mode=AutoresetMode.DISABLED)
+    first, _ = env.reset_device(seed=0)
+    step_first = env.step_device(torch.zeros(2, 29))[0]
+    again, _ = env.reset_device(seed=0)
+    assert torch.equal(first, again) and torch.equal(env.step_device(torch.zeros(2, 29))[0], step_first)
+    other, _ = env.reset_device(seed=1)
+    assert not torch.equal(other, first)
+    env.close()
+
+
+def test_pushes_and_randomized_resets_stay_on_the_device(monkeypatch):
+    from zerowbc_envs.tasks.tracking import warp_physics
+
+    env = G1InteractiveTrackingVectorEnv(6, _config(**PUSHED), autoreset_mode=AutoresetMode.DISABLED)
+    env.reset_device(seed=0)
+    calls = []
+    real = warp_physics.mjw.step1
+    monkeypatch.setattr(warp_physics.mjw, "step1", lambda *a, **k: (calls.append(1), real(*a, **k))[1])
+    physics, pushes = env.core.physics, 0
+    for _ in range(12):
+        due = int((env.core.push_countdown == 0).sum())
+        pushes += due
+        before = len(calls)
+        env.step_device(torch.zeros(6, 29))
+        # One step1 ends the step; the kicks of all due pushes share at most one more.
+        assert len(calls) - before == (2 if due else 1)
+        assert physics._host_stale  # nothing was copied back to the host
+    assert pushes >= 6
+    env.reset_device(np.array([True, False, True, False, False, False]))  # randomized models: mj_setConst
+    assert physics._host_stale
+    env.close()

@@ -275,7 +275,7 @@ class TrackingCore:
                 self._scene_key[i] = self.scenes.clip_key[clip]
                 changed = True
             if changed:  # masses changed (randomization, free props): MuJoCo's derived constants follow
-                mujoco.mj_setConst(self.physics.models[i], self.physics.datas[i])
+                mujoco.mj_setConst(self.physics.models[i], self.physics.const_data(i))
             qpos, qvel = self._reference_state(clip, frame, rng)
             mocap = self.scenes.place(clip, qpos, qvel)
             self.ctrl[i, self.indices.actuators] = self.default_joint_pos

@@ -69,6 +69,10 @@ class BatchedPhysics:
         """Whether chunks are stepped by the compiled, GIL-free stepper."""
         return self._step_chunk_native is not None
 
+    def const_data(self, env: int) -> mujoco.MjData:
+        """Environment ``env``'s MjData, the scratch space of ``mj_setConst`` (its next ``set_state`` follows)."""
+        return self.datas[env]
+
     def own_model(self, env: int) -> mujoco.MjModel:
         """A private copy of the model for environment ``env`` (for domain randomization)."""
         if self.models[env] is self.base_model:

@@ -253,13 +253,21 @@ class G1InteractiveTrackingVectorEnv(VectorEnv):
         device computation, fixed at the first call (default float32, the worlds'; see device_step.py)."""
         from zerowbc_envs.tasks.tracking.device_step import DeviceTracking
 
+        if self.autoreset_mode != AutoresetMode.DISABLED:
+            raise ValueError("stepping on the device needs autoreset_mode=DISABLED (the caller resets with "
+                             "reset_device)")
+        if self._device is not None and dtype is not None and dtype != self._device.dtype:
+            raise ValueError(f"this env steps in {self._device.dtype} on the device since its first reset_device; "
+                             f"got dtype {dtype}")
         self._seed(seed)
+        # The noise generator's seed from a copy of sub-env 0's stream: its own draws stay the host's.
+        noise_seed = int(copy.deepcopy(self._rngs[0]).integers(2**62))
         if self._device is None:
-            # The noise generator's seed from a copy of sub-env 0's stream: its own draws stay the host's.
-            noise_seed = int(copy.deepcopy(self._rngs[0]).integers(2**62))
             self._device = DeviceTracking(self.core, seed=noise_seed, dtype=dtype)
             self._device_term_sums = torch.zeros(len(KERNEL_TERMS), dtype=self._device.dtype,
                                                  device=self._device.device)
+        elif seed is not None:
+            self._device.generator.manual_seed(noise_seed)
         dev = self._device
         if mask is None:
             mask = np.ones(self.num_envs, dtype=bool)
@@ -275,7 +283,7 @@ class G1InteractiveTrackingVectorEnv(VectorEnv):
             last_policy, last_critic = self._last_device_obs
             policy = torch.where(rows[:, None], policy, last_policy)
             critic = torch.where(rows[:, None], critic, last_critic)
-        self._last_device_obs = (policy, critic)
+        self._last_device_obs = (policy.clone(), critic.clone())  # a caller's in-place edit does not come back
         return policy, critic
 
     def step_device(self, actions: torch.Tensor):
@@ -287,8 +295,6 @@ class G1InteractiveTrackingVectorEnv(VectorEnv):
         episode summaries) and, when some did, their counters and metric sums. Reward terms and episode
         summaries reach :meth:`drain_reward_terms` and :meth:`drain_episodes` as on the host step.
         """
-        if self.autoreset_mode != AutoresetMode.DISABLED:
-            raise ValueError("step_device needs autoreset_mode=DISABLED (the caller resets with reset_device)")
         if self._device is None:
             raise ValueError("call reset_device before step_device")
         dev = self._device
@@ -304,8 +310,14 @@ class G1InteractiveTrackingVectorEnv(VectorEnv):
             names[env_ids], terminated[env_ids] = flag_termination_names(flags), flags[:, 0] > 0
             episode = self._episodes(finished, terminated, names.astype(str))
             self._episode_log.append({key: value[finished] for key, value in episode.items() if key != "done"})
-        self._last_device_obs = (result.policy, result.critic)
+        self._last_device_obs = (result.policy.clone(), result.critic.clone())
         return result.policy, result.critic, result.reward, result.terminated, result.truncated
+
+    @property
+    def device_tracking(self):
+        """The :class:`~zerowbc_envs.tasks.tracking.device_step.DeviceTracking` of :meth:`step_device` (its
+        ``device`` is the tensors' device), or None before the first :meth:`reset_device`."""
+        return self._device
 
     def _refuse_host_step(self) -> None:
         if self._device is not None:

@@ -46,7 +46,8 @@ not read (``UNUSED_DERIVED_FIELDS``) stay the base model's.
 copy per step; :meth:`device_state` gives the same rows as a torch tensor on the device.
 :meth:`step_device` takes the controls as a torch tensor on the device and copies nothing back: the
 host's rows and controls lag until :meth:`sync_host`, which every host read here (``step``,
-``datas``, ``refresh``) calls first, so the two kinds of step can be mixed.
+``datas``, ``refresh``) calls first, so the two kinds of step can be mixed; a direct read of
+``buffer``, ``qpos``, ``qvel`` or ``unstable`` after device steps needs :meth:`sync_host` first.
 ``datas[i]`` is a host MjData rebuilt on access after world i stepped: qpos/qvel from ``buffer``,
 the last control and time, then C ``mj_forward`` (about the cost of one C physics step, no device
 transfer), for rendering and inspection. Edits to it reach the world only through ``refresh(i)``;
@@ -217,6 +218,8 @@ class WarpPhysics:
             self._qpos_in = wp.zeros((num_envs, nq), dtype=float)
             self._qvel_in = wp.zeros((num_envs, nv), dtype=float)
             self._ctrl_in = wp.zeros((num_envs, model.nu), dtype=float)
+            self._sensors_in = wp.zeros((num_envs, ns), dtype=float)
+            self._sensor_mask = wp.zeros(num_envs, dtype=wp.bool)
             self._write_mask = wp.zeros(num_envs, dtype=wp.bool)
             self._reset_mask = wp.zeros(num_envs, dtype=wp.bool)
             self._keep_mask = wp.zeros(num_envs, dtype=wp.bool)
@@ -232,6 +235,11 @@ class WarpPhysics:
         self._pending_qvel = np.zeros((num_envs, nv), dtype=np.float32)
         self._pending_write = np.zeros(num_envs, dtype=bool)
         self._pending_reset = np.zeros(num_envs, dtype=bool)
+        # Reset worlds whose sensors become the host's mj_forward values after the next step1 (the device's
+        # step1 leaves the acceleration stage, contact forces, at reset_data's zeros).
+        self._pending_sensors = np.zeros((num_envs, ns), dtype=np.float32)
+        self._host_sensor_rows = np.zeros(num_envs, dtype=bool)
+        self._flags_valid = np.zeros(num_envs, dtype=bool)  # the packed flags are this world's last step's
         self._needs_step1 = True  # make_data's worlds have nothing computed
         self._ctrl = np.zeros((num_envs, model.nu), dtype=np.float32)
         self._time = np.zeros(num_envs)
@@ -246,6 +254,12 @@ class WarpPhysics:
         """Threads that run ``step``'s ``after_chunk`` on chunks of the batch (None: one per core)."""
         self.close()
         self.num_threads, self._pool, self._bounds = chunk_pool(num_threads, self.num_envs)
+
+    def const_data(self, env: int) -> mujoco.MjData:
+        """A host MjData of environment ``env`` that ``mj_setConst`` may use as its scratch space (the world's
+        next ``set_state`` replaces its contents), without copying the device's rows."""
+        self._synced[env] = False
+        return self._host_datas[env]
 
     def own_model(self, env: int) -> mujoco.MjModel:
         """A private host copy of the model for environment ``env`` (domain randomization); its
@@ -307,6 +321,7 @@ class WarpPhysics:
                 self._advance(ctrl, None if active is None else stepped)
                 rows = self._download()
             np.copyto(self.buffer, rows[:, :self._ncols], where=stepped[:, None])
+            self._flags_valid |= stepped
             self._time[stepped] += self._control_dt
             self._synced[stepped] = False
             self._check_stable(rows, stepped)
@@ -328,6 +343,7 @@ class WarpPhysics:
             self._pack()
         self._time += self._control_dt
         self._synced[:] = False
+        self._flags_valid[:] = True
         self._host_stale = True
         flags = wp.to_torch(self._rows)[:, self._ncols:]
         overflow = flags[:, 0].to(torch.int64)
@@ -340,7 +356,7 @@ class WarpPhysics:
         import torch
 
         with wp.ScopedDevice(self.device):
-            self._flush()  # a queued state comes first, as on the host
+            self._upload()  # a queued state comes first, as on the host; one step1 follows before the step
             qvel = wp.to_torch(self.warp_data.qvel)
             columns = torch.as_tensor(np.asarray(self.indices.root_qvel), device=qvel.device)
             # Summed in float64 and rounded once, as the host path's kick reaches the world.
@@ -362,7 +378,8 @@ class WarpPhysics:
         fresh = ~self._pending_write  # a queued state (a reset since) is newer than the device's row
         np.copyto(self.buffer, rows[:, :self._ncols], where=fresh[:, None])
         self._ctrl[fresh] = ctrl[fresh]
-        self._check_stable(rows, fresh)
+        self._check_stable(rows, fresh & self._flags_valid)  # not a reset world's flags of before its reset
+        self._flags_valid[:] = False  # reported once
 
     def close(self) -> None:
         if self._pool is not None:
@@ -373,7 +390,7 @@ class WarpPhysics:
     def device_state(self):
         """(B, nq + nv + nsensordata) torch tensor on the warp device: the rows of ``buffer`` as the
         device holds them (float32), a view that later steps update. Queued state changes are applied
-        first; right after a reset its contact-force entries are zero until the world steps."""
+        first; right after a reset a world's sensors are the host's ``mj_forward`` values, as in ``buffer``."""
         with wp.ScopedDevice(self.device):
             self._flush()
             self._pack()
@@ -396,12 +413,30 @@ class WarpPhysics:
         self._ctrl[env] = data.ctrl
         self._pending_write[env] = True
         self._pending_reset[env] |= reset
+        if reset:
+            self._pending_sensors[env] = self.sensordata[env]
+            self._flags_valid[env] = False
         self._synced[env] = True
         if self.models[env] is not self.base_model:
             self._models_to_push.add(env)
 
     def _flush(self) -> None:
         """Give the device the queued model rows and states; afterwards every world is post-step1."""
+        m, d = self.warp_model, self.warp_data
+        self._upload()
+        if self._needs_step1:
+            # Recomputes every world; for those already post-step1 it changes nothing step2 reads.
+            mjw.step1(m, d)
+            self._needs_step1 = False
+        if self._host_sensor_rows.any():
+            self._sensor_mask.assign(self._host_sensor_rows)
+            self._sensors_in.assign(self._pending_sensors)
+            wp.launch(_copy_rows_where, dim=self._sensors_in.shape, inputs=[self._sensor_mask, self._sensors_in,
+                                                                            d.sensordata])
+            self._host_sensor_rows[:] = False
+
+    def _upload(self) -> None:
+        """Give the device the queued model rows and states (their step1 is left to :meth:`_flush`)."""
         m, d = self.warp_model, self.warp_data
         if self._models_to_push:
             envs = sorted(int(env) for env in self._models_to_push)  # numpy ints break warp slicing
@@ -428,13 +463,10 @@ class WarpPhysics:
             self._ctrl_in.assign(self._ctrl)  # only the written worlds' rows are copied (reset_data zeroed theirs)
             for source, target in ((self._qpos_in, d.qpos), (self._qvel_in, d.qvel), (self._ctrl_in, d.ctrl)):
                 wp.launch(_copy_rows_where, dim=source.shape, inputs=[self._write_mask, source, target])
+            self._host_sensor_rows |= self._pending_reset
             self._pending_write[:] = False
             self._pending_reset[:] = False
             self._needs_step1 = True
-        if self._needs_step1:
-            # Recomputes every world; for those already post-step1 it changes nothing step2 reads.
-            mjw.step1(m, d)
-            self._needs_step1 = False
 
     def _advance(self, ctrl: np.ndarray, active: np.ndarray | None) -> None:
         d = self.warp_data
