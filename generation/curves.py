@@ -4,8 +4,8 @@
 
 Tokenizer runs: every loss term, perplexity and dead-code resets per step (a 50-step running mean over the
 raw points) and the held-out MPJPE per epoch. Evaluator runs: the InfoNCE loss and in-batch top-1
-per step, and held-out R@1/R@3 per epoch. Generator runs: the motion-token loss, the learning rate
-and tokens per second per step.
+per step, and held-out R@1/R@3 per epoch. Generator runs: the motion-token loss (and the target and
+end-point losses of runs trained with them), the learning rate and tokens per second per step.
 """
 
 from __future__ import annotations
@@ -42,8 +42,8 @@ def plot_history(history: dict, out: str | Path, title: str = "") -> Path:
         panels = (["recon", "vel", "root_rot", "root_pos", "commit"], ["perplexity"], ["mpjpe_mm", "root_error_mm"])
     elif "batch_top1" in train[0]:
         panels = (["loss"], ["batch_top1"], ["r1", "r3"])
-    else:  # the generator: no held-out evaluation during training
-        panels = (["loss"], ["lr"], [])
+    else:  # the generator: no held-out evaluation during training; its auxiliary losses (m^2) when trained
+        panels = (["loss", *(n for n in ("target_loss", "endpoint_loss") if n in train[0])], ["lr"], [])
     fig, axes = plt.subplots(1, 3, figsize=(15, 4))
     for name in panels[0]:
         axes[0].plot(steps, _smooth([h[name] for h in train]), label=name)
