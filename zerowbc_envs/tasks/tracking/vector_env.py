@@ -10,7 +10,8 @@ seeded with ``seed + i`` produces the same transitions as a single environment s
 Every info, the reset's included, has the same keys (so that infos stack from step to step);
 ``info["_motion_episode"]`` and ``info["motion_episode"]["done"]`` mark the episodes that ended.
 Gymnasium's ``call``, ``get_attr`` and ``set_attr`` address the sub-environments, which are one
-batched object here: a method runs once, for all of them.
+batched object here: a method runs once, for all of them. On the warp backend, ``reset_device`` and
+``step_device`` step the batch on the worlds' device with torch tensors in and out (device_step.py).
 """
 
 from __future__ import annotations
