@@ -43,6 +43,7 @@ import argparse
 import collections
 import contextlib
 import csv
+import hashlib
 import io
 import json
 import math
@@ -237,11 +238,27 @@ def _check_settings(path: Path, settings: dict) -> None:
     atomic_write_text(path, json.dumps(settings, indent=2) + "\n")
 
 
+def fingerprint(path: str | os.PathLike | None) -> str | None:
+    """SHA-256 of a file, or of every file of a folder (relative names and contents, in sorted order)."""
+    if path is None:
+        return None
+    path = Path(path)
+    files = sorted(f for f in path.rglob("*") if f.is_file()) if path.is_dir() else [path]
+    digest = hashlib.sha256()
+    for file in files:
+        digest.update(str(file.relative_to(path) if path.is_dir() else file.name).encode())
+        digest.update(file.read_bytes())
+    return digest.hexdigest()
+
+
 def run(args: argparse.Namespace) -> list[dict]:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
+    # The weights' fingerprints too: a folder retrained or replaced under the same name does not resume.
     settings = {"generator": str(args.generator), "policy": str(args.policy), "general_policy": args.general_policy,
-                "max_tokens": args.max_tokens, "hold_s": args.hold_s}
+                "max_tokens": args.max_tokens, "hold_s": args.hold_s,
+                "weights": {"generator": fingerprint(args.generator), "policy": fingerprint(args.policy),
+                            "general_policy": fingerprint(args.general_policy)}}
     closed = closed_settings(args)
     _check_settings(out / "settings.json", settings)
     if closed is not None:

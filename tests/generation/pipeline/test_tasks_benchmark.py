@@ -72,3 +72,19 @@ def test_closed_loop_columns_are_added_behind_a_flag_and_resume(tmp_path, capsys
         script.main([*argv, "--closed-loop", "--closed-duration-s", "1.5", "--replan-every", "0.5"])
     with pytest.raises(SystemExit):
         script.parse_args([*argv, "--closed-loop", "--latency-s", "2.0"])
+
+
+def test_results_made_with_other_weights_under_the_same_path_are_not_resumed(tmp_path, load_benchmark):
+    import shutil
+
+    script = load_benchmark("tasks")
+    generator = tmp_path / "generator"
+    shutil.copytree(script.SHIPPED_GENERATOR, generator)
+    out = tmp_path / "out"
+    argv = ["--quick", "--tasks", "chair_navigation", "--trials", "1", "--out", str(out), "--generator", str(generator)]
+    assert script.main(argv) == 0
+    before = json.loads((out / "settings.json").read_text())["weights"]["generator"]
+    assert before == script.fingerprint(generator)
+    (generator / "generation_config.json").write_text("{}\n")  # the same folder, other contents
+    with pytest.raises(SystemExit, match="other settings"):
+        script.main(argv)
