@@ -7,8 +7,8 @@ keep their observation exactly). Episode summaries and reward terms are read fro
 (``drain_episodes``, ``drain_reward_terms``), as the trainer does. Works on either physics backend.
 With ``TrackingEnvConfig(backend="warp")`` it steps on the warp device by default (``device_step``:
 the native env's ``step_device`` / ``reset_device``, tensors kept where the worlds are; a ``device``
-other than theirs is refused); otherwise, and with ``device_step=False``, the observation and reward kernel runs on the
-host, so each step moves the action to the host and the observation to ``device``.
+other than theirs is refused). Otherwise, and with ``device_step=False``, the observation and reward
+kernel runs on the host, so each step moves the action to the host and the observation to ``device``.
 """
 
 from __future__ import annotations
