@@ -38,16 +38,16 @@ def endpoint_loss(logits: torch.Tensor, labels: torch.Tensor, vocab: MotionVocab
     predicted = logits[:, :-1]
     target = labels[:, 1:]
     is_code = (target >= vocab.first_code_id) & (target < vocab.stop_id)
-    codebook = vqvae.quantizer.codebook.to(logits.dtype)
+    codebook = vqvae.quantizer.codebook.float()  # FP32 whatever the LM's autocast dtype
     errors = []
     for row in range(len(target)):
         at = is_code[row].nonzero().squeeze(1)
         if not len(at):
             continue
         probs = torch.softmax(predicted[row, at, vocab.first_code_id:vocab.stop_id].float(), dim=-1)
-        soft_end = end_displacement(vqvae, probs @ codebook.float())
+        soft_end = end_displacement(vqvae, probs @ codebook)
         with torch.no_grad():
-            true_end = end_displacement(vqvae, codebook[target[row, at] - vocab.first_code_id].float())
+            true_end = end_displacement(vqvae, codebook[target[row, at] - vocab.first_code_id])
         errors.append(((soft_end - true_end) ** 2).sum())
     if not errors:
         return logits.sum() * 0.0

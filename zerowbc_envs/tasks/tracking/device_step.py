@@ -60,12 +60,13 @@ class DeviceTracking:
         self.core = core
         state = core.physics.device_state()
         self.device, self.dtype = state.device, state.dtype if dtype is None else dtype
-        self.table = self._on(core.bank.table, self.dtype)
-        self.cursor = self._on(core.cursor, torch.int64)
-        self.action = self._on(core.action, self.dtype)
-        self.prev_action = self._on(core.prev_action, self.dtype)
+        # What the kernel evaluates, as torch_step.core_inputs builds it; copies, since on the CPU device
+        # as_tensor would share the host core's arrays.
+        _, table, cursor, _, action, prev_action, params, _, _ = (
+            t.clone() if isinstance(t, torch.Tensor) else t
+            for t in torch_step.core_inputs(core, self.device, state=state.to(self.dtype)))
+        self.table, self.cursor, self.action, self.prev_action, self.params = table, cursor, action, prev_action, params
         self.ctrl = self._on(core.ctrl, self.dtype)
-        self.params = self._on(core.params_vector, self.dtype)
         self.metric_sums = self._on(core.episode_metrics.sums, self.dtype)
         self.metric_steps = self._on(core.episode_metrics.steps, torch.int64)
         self.unstable = torch.zeros(core.num_envs, dtype=torch.bool, device=self.device)

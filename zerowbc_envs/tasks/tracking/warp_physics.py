@@ -245,6 +245,7 @@ class WarpPhysics:
         self._time = np.zeros(num_envs)
         self._synced = np.zeros(num_envs, dtype=bool)  # host MjData matches the world
         self._host_stale = False  # step_device ran: buffer and _ctrl lag the device until sync_host
+        self._rows_current = False  # _rows hold the worlds' present qpos/qvel/sensors (set by _pack)
         self._control_dt = decimation * model.opt.timestep
         self._pool = None
         self.set_num_threads(num_threads)
@@ -337,8 +338,7 @@ class WarpPhysics:
 
         with wp.ScopedDevice(self.device):
             self._flush()
-            self._ctrl_in.assign(wp.from_torch(ctrl.detach().to(torch.float32).contiguous()))
-            wp.copy(self.warp_data.ctrl, self._ctrl_in)
+            wp.copy(self.warp_data.ctrl, wp.from_torch(ctrl.detach().to(torch.float32).contiguous()))
             self._advance_all()
             self._pack()
         self._time += self._control_dt
@@ -393,7 +393,8 @@ class WarpPhysics:
         first; right after a reset a world's sensors are the host's ``mj_forward`` values, as in ``buffer``."""
         with wp.ScopedDevice(self.device):
             self._flush()
-            self._pack()
+            if not self._rows_current:  # step_device packed them, and nothing changed since
+                self._pack()
         return wp.to_torch(self._rows)[:, :self._ncols]
 
     def device_data(self, env: int) -> mujoco.MjData:
@@ -428,6 +429,7 @@ class WarpPhysics:
             # Recomputes every world; for those already post-step1 it changes nothing step2 reads.
             mjw.step1(m, d)
             self._needs_step1 = False
+            self._rows_current = False
         if self._host_sensor_rows.any():
             self._sensor_mask.assign(self._host_sensor_rows)
             self._sensors_in.assign(self._pending_sensors)
@@ -489,6 +491,7 @@ class WarpPhysics:
     def _advance_all(self) -> None:
         """Every world by one control step from the controls already on the device."""
         m, d = self.warp_model, self.warp_data
+        self._rows_current = False
         d.overflow.zero_()  # the flags read after this step are this step's
         self._diverged.zero_()
         mjw.step2(m, d)
@@ -504,6 +507,7 @@ class WarpPhysics:
                                                               d.qacc_warmstart, d.ctrl, self._diverged])
 
     def _pack(self) -> None:
+        self._rows_current = True
         d = self.warp_data
         wp.launch(_pack_rows, dim=self._rows.shape,
                   inputs=[d.qpos, d.qvel, d.sensordata, d.overflow, self._diverged, self._rows])
