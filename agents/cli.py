@@ -64,6 +64,9 @@ def _train_overrides(args: argparse.Namespace) -> dict:
     overrides = {k: v for k, v in vars(args).items() if k in names and v is not None}
     if "lr_bounds" in overrides:
         overrides["lr_bounds"] = tuple(overrides["lr_bounds"])
+    if "start_level" in overrides and args.resume:
+        raise env_cli.CLIError("--start-level sets where a new run's curriculum starts; a resumed run keeps the "
+                               "levels it has unlocked")
     model = {name: getattr(args, name) for name in ("init_std", "long_horizon") if getattr(args, name, None) is not None}
     if model:
         from agents.torchrl.models import ModelConfig
@@ -211,6 +214,12 @@ def build_parser() -> argparse.ArgumentParser:
                             "(default, the paper's) or flat into its MLP (the plain MLP actor)")
     train.add_argument("--lr-bounds", dest="lr_bounds", type=float, nargs=2, metavar=("LOW", "HIGH"),
                        help="range of the KL-adaptive learning rate")
+    train.add_argument("--start-level", dest="start_level", type=int, metavar="RATING",
+                       help="progressive exposure starts with the clips rated up to RATING unlocked (default: the "
+                            "lowest rating present; for a warm start that holds the easy levels)")
+    train.add_argument("--level-iterations", dest="level_iterations", type=int, metavar="N",
+                       help="unlock the next difficulty level after N iterations at the current one whatever the "
+                            "metrics (default 2000; 0: by the MPJPE/MPJAE thresholds only)")
     train.add_argument("--resume", action="store_true", help="continue the run in --out-dir exactly")
     train.add_argument("--force", action="store_true",
                        help="start a new run in an --out-dir that holds one (its checkpoint and logs are removed)")

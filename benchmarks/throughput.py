@@ -137,8 +137,60 @@ def vector_env(num_envs: int, steps: int, seed: int, block: int = 5) -> dict[str
     }
 
 
+def _ceiling_worker(connection, model, states: np.ndarray, ctrl: np.ndarray, decimation: int) -> None:
+    """One process of the ceiling row: its own MjData per robot; steps on request, answers the seconds."""
+    spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
+    datas = []
+    for state, control in zip(states, ctrl):
+        data = mujoco.MjData(model)
+        mujoco.mj_setState(model, data, state, spec)
+        data.ctrl[:] = control
+        datas.append(data)
+    while (control_steps := connection.recv()) is not None:
+        start = time.perf_counter()
+        for _ in range(control_steps):
+            for data in datas:
+                mujoco.mj_step(model, data, decimation)
+        connection.send(time.perf_counter() - start)
+
+
+def _process_ceiling(model, states: np.ndarray, ctrl: np.ndarray, decimation: int, cores: int, per_round: int,
+                     rounds: int, timed) -> None:
+    """The machine's own two-core figure: the batch split over ``cores`` processes (nothing shared, no
+    barrier but the round's end) against one process with all of it, rounds interleaved."""
+    import multiprocessing
+
+    context = multiprocessing.get_context("spawn")
+    groups = {1: [np.arange(len(states))], cores: np.array_split(np.arange(len(states)), cores)}
+    pools = {}
+    for processes, parts in groups.items():
+        pools[processes] = []
+        for part in parts:
+            parent, child = context.Pipe()
+            worker = context.Process(target=_ceiling_worker, args=(child, model, states[part], ctrl[part], decimation),
+                                     daemon=True)
+            worker.start()
+            pools[processes].append((parent, worker))
+
+    def run_round(pool) -> None:
+        for parent, _ in pool:
+            parent.send(per_round)
+        for parent, _ in pool:
+            parent.recv()
+
+    try:
+        for _ in range(rounds + 1):
+            for processes, pool in pools.items():
+                timed("separate processes", processes, run_round, pool)
+    finally:
+        for pool in pools.values():
+            for parent, worker in pool:
+                parent.send(None)
+                worker.join(timeout=10)
+
+
 def physics_thread_scaling(num_envs: int, steps: int, seed: int, rounds: int = 20) -> dict[str, float]:
-    """All-core over one-core speed-up of raw physics on the same batch, four ways, interleaved.
+    """All-core over one-core speed-up of raw physics on the same batch, five ways, interleaved.
 
     The env's stepper (one GIL-free compiled call per chunk), the Python loop it replaced, and two
     peers from the same states and controls: ``mujoco.rollout`` (C++ threads, one reused MjData per
@@ -148,7 +200,9 @@ def physics_thread_scaling(num_envs: int, steps: int, seed: int, rounds: int = 2
     states at every round: a fallen robot costs more than a standing one, and one batch stepped at
     both thread counts would time them on different states. Each takes ``rounds`` turns of
     ``steps // rounds`` control steps per thread count; the speed-up is the ratio of the medians of
-    the per-round times.
+    the per-round times. The fifth, "separate processes", is the machine's ceiling for any stepper: the
+    batch split over one process per core, each with its own MjData, against one process with the whole
+    batch (on a shared virtual machine the cores' own speed-up can fall well short of 2).
     """
     from mujoco import rollout
 
@@ -227,9 +281,12 @@ def physics_thread_scaling(num_envs: int, steps: int, seed: int, rounds: int = 2
             for threads, b in batches.items():
                 timed("mujoco.batch", threads, batch_rounds, b)
         del batches
+    if cores > 1:
+        _process_ceiling(model, states, ctrl, decimation, cores, per_round, rounds, timed)
     env.close()
     speedup = {name: float(np.median(times[(name, 1)][1:]) / np.median(times[(name, cores)][1:]))
-               for name in ("env stepper", "python loop", "mujoco.rollout", "mujoco.batch") if (name, 1) in times}
+               for name in ("env stepper", "python loop", "mujoco.rollout", "mujoco.batch", "separate processes")
+               if (name, 1) in times and (name, cores) in times}
     speedup["cores"] = cores
     return speedup
 

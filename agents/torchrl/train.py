@@ -35,6 +35,7 @@ from agents.torchrl.allocator import keep_freed_memory
 from agents.torchrl.checkpoint_io import load_checkpoint, save_checkpoint
 from agents.torchrl.models import Actor, ActorLayout, Critic, ModelConfig, PreNormalized
 from agents.torchrl.tracking_env import TrackingTorchEnv
+from zerowbc_envs.curriculum.progressive import MAX_RATING, MIN_RATING, ProgressiveConfig
 from zerowbc_envs.curriculum.sampler import CurriculumConfig, CurriculumSampler
 from zerowbc_envs.tasks.tracking.config import (
     MAX_RESET_NOISE_SCALE,
@@ -110,6 +111,12 @@ class TrainConfig:
     domain_randomization: bool = _TRAINING_ENV.domain_randomization.enabled
     observation_noise: bool = _TRAINING_ENV.observation_noise.enabled
     reset_noise_scale: float = 1.0  # multiplies the reference-state-initialization noise (ResetNoiseConfig)
+    # Progressive exposure (ProgressiveConfig): the rating to start at, every lower one unlocked too (None: the
+    # lowest present), and the iterations after which the next level unlocks whatever the metrics (0: by the
+    # MPJPE/MPJAE thresholds only). The paper's schedule at 2,000 iterations keeps a CPU-budget run of a few
+    # thousand iterations on the standing levels; a warm-started tracker that already holds them starts higher.
+    start_level: int | None = None
+    level_iterations: int = ProgressiveConfig().max_iterations_per_level
     checkpoint_every: int = 25
     # Warm start: a new run (iteration 0, fresh curriculum) from another run's checkpoint, e.g. on a
     # larger motion set. Its normalizers keep their moments but weigh as this many samples, so that
@@ -169,6 +176,12 @@ class TrainConfig:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
         if not (0 < self.gamma <= 1 and 0 <= self.lam <= 1):
             raise ValueError(f"gamma must be in (0, 1] and lam in [0, 1], got {self.gamma}, {self.lam}")
+        if self.start_level is not None and (isinstance(self.start_level, bool) or not isinstance(self.start_level, int)
+                                             or not MIN_RATING <= self.start_level <= MAX_RATING):
+            raise ValueError(f"start_level must be a rating {MIN_RATING}-{MAX_RATING}, got {self.start_level!r}")
+        if isinstance(self.level_iterations, bool) or not isinstance(self.level_iterations, int) \
+                or self.level_iterations < 0:
+            raise ValueError(f"level_iterations must be a whole number >= 0, got {self.level_iterations!r}")
         if not 0 <= self.reset_noise_scale <= MAX_RESET_NOISE_SCALE:
             raise ValueError(f"reset_noise_scale must be in [0, {MAX_RESET_NOISE_SCALE}], got {self.reset_noise_scale}")
         low, high = self.lr_bounds
@@ -320,7 +333,9 @@ class Trainer:
         self.learning_rate = config.learning_rate
         # How collection picks actions: sampled (training); DETERMINISTIC takes the mean (tests compare runs).
         self.exploration = ExplorationType.RANDOM
-        curriculum = CurriculumConfig() if config.variant != "wo_as" else CurriculumConfig(adaptive=None)
+        progressive = ProgressiveConfig(start_level=config.start_level,
+                                        max_iterations_per_level=config.level_iterations or None)
+        curriculum = CurriculumConfig(progressive=progressive, **({"adaptive": None} if config.variant == "wo_as" else {}))
         self.sampler = CurriculumSampler.from_clips(self.native.core.clips, curriculum)
         self.iteration = 0
         self.history: list[dict] = []

@@ -76,3 +76,18 @@ def test_init_std_sets_a_new_policy_and_is_refused_on_resume(tmp_path):
                  ["train", "--long-horizon", "flat", "--resume"]):
         with pytest.raises(CLIError):
             _train_overrides(build_parser().parse_args(argv))
+
+
+def test_curriculum_flags_reach_the_config_and_start_level_is_refused_on_resume():
+    import pytest
+
+    from agents.cli import _train_overrides, build_parser
+    from agents.torchrl.train import TrainConfig
+    from zerowbc_envs.cli import CLIError
+
+    parse = build_parser().parse_args
+    config = TrainConfig(**_train_overrides(parse(["train", "--start-level", "4", "--level-iterations", "0"])))
+    assert (config.start_level, config.level_iterations) == (4, 0)
+    assert _train_overrides(parse(["train", "--resume", "--level-iterations", "300"]))["level_iterations"] == 300
+    with pytest.raises(CLIError, match="--start-level"):
+        _train_overrides(parse(["train", "--resume", "--start-level", "3"]))

@@ -384,3 +384,21 @@ def test_training_on_warp_steps_the_env_on_the_device(tmp_path):
     assert all(np.isfinite(v) for k, v in history[-1].items() if k.startswith("reward_terms/"))
     with pytest.raises(ValueError, match="physics must be"):
         TrainConfig(physics="isaac")
+
+
+def test_the_curriculum_starts_and_advances_as_configured(tmp_path):
+    # The built-in clips are rated 1 (stand, arm raise, waves), 2 (squat, step in place) and 3 (slow walk).
+    started = Trainer(TrainConfig(**SMALL, iterations=1, out_dir=str(tmp_path / "high"), start_level=2))
+    exposure = started.sampler.progressive
+    assert exposure.unlocked_level == 2 and exposure.unlocked_clips().sum() == 6
+    probabilities = started.sampler.probabilities().reshape(len(exposure.ratings), -1).sum(1)
+    assert probabilities[exposure.ratings == 2].sum() > 0 and probabilities[exposure.ratings == 3].sum() == 0
+    started.close()
+    timed = Trainer(TrainConfig(**SMALL, iterations=2, out_dir=str(tmp_path / "timed"), level_iterations=1))
+    assert timed.sampler.progressive.unlocked_level == 1
+    timed.train(progress=False)
+    assert timed.sampler.progressive.unlocked_level == 3  # one level per iteration, whatever the metrics
+    timed.close()
+    for bad in (dict(start_level=0), dict(start_level=11), dict(level_iterations=-1)):
+        with pytest.raises(ValueError, match="start_level|level_iterations"):
+            TrainConfig(**SMALL, **bad)
