@@ -16,6 +16,11 @@ with ``python -m generation.data.heldout ... --set tasks``, which rebuilds them 
 
     python benchmarks/tracking_ablation.py --out runs/tracking_ablation --iterations 1200 --init-std 0.3 \\
         --shipped checkpoints/tracker_cpu/policy.pt
+
+At the trainer's default schedule (the paper's: the next difficulty level after 2,000 iterations, or
+earlier by MPJPE/MPJAE thresholds that CPU-budget runs do not reach) a 1,200-iteration run trains on
+the lowest level only: idle, arm and wave clips. ``--level-iterations 300`` unlocks the task set's four
+levels at iterations 300, 600 and 900.
 """
 
 from __future__ import annotations
@@ -65,6 +70,8 @@ def train_command(variant: str, run: Path, args: argparse.Namespace) -> list[str
                 "--num-envs", str(args.num_envs), "--force"]
     if args.init_std is not None:
         command += ["--init-std", str(args.init_std)]
+    if args.level_iterations is not None:
+        command += ["--level-iterations", str(args.level_iterations)]
     return command
 
 
@@ -80,6 +87,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--heldout-per-task", type=int, default=4, help="held-out clips per family of the built set")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--init-std", type=float, help="initial action std of every variant (default: the trainer's)")
+    parser.add_argument("--level-iterations", type=int,
+                        help="progressive exposure's per-level timer of every variant (default: the trainer's 2,000, "
+                             "which keeps a run shorter than that on the lowest level; the task set has 4 levels)")
     parser.add_argument("--shipped", help="also score this policy (the shipped tracker) as a reference row")
     parser.add_argument("--episodes", type=int, default=3)
     parser.add_argument("--reset-noise-scale", type=float, default=0.3)
@@ -89,6 +99,8 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     if min(args.iterations, args.num_envs, args.episodes, args.per_task, args.heldout_per_task) < 1:
         parser.error("--iterations, --num-envs, --episodes, --per-task and --heldout-per-task must be >= 1")
+    if args.level_iterations is not None and args.level_iterations < 0:
+        parser.error("--level-iterations must be >= 0")
     if args.motions is None and not args.no_train:
         args.motions = built_set(args.out / "motions_train", "train", args.per_task, with_builtin=True)
     if args.heldout is None:

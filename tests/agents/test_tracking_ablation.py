@@ -23,13 +23,14 @@ def test_each_variant_trains_once_to_the_budget_and_all_are_scored_together(tmp_
     _fake_run(out / "wo_fc", 3)  # interrupted
     (out / "wo_as").mkdir(parents=True)  # never started: its policy is missing after the (faked) training
     code = ablation.main(["--out", str(out), "--iterations", "5", "--variants", "ours", "wo_fc", "wo_as",
-                          "--motions", "builtin", "--heldout", "builtin", "--init-std", "0.3", "--seed", "4"])
+                          "--motions", "builtin", "--heldout", "builtin", "--init-std", "0.3", "--seed", "4",
+                          "--level-iterations", "2"])
     trains = [c for c in calls if "train" in c]
     assert [c[c.index("--out-dir") + 1] for c in trains] == [str(out / "wo_fc"), str(out / "wo_as")]
     assert trains[0][-1] == "--resume" and "--variant" not in trains[0]  # a run keeps its own settings
     fresh = trains[1]
     for flag, value in (("--variant", "wo_as"), ("--motions", "builtin"), ("--seed", "4"), ("--init-std", "0.3"),
-                        ("--iterations", "5")):
+                        ("--iterations", "5"), ("--level-iterations", "2")):
         assert fresh[fresh.index(flag) + 1] == value
     assert code == 2  # wo_as wrote no policy, so nothing is scored
     assert not any("tracking_table.py" in " ".join(c) for c in calls)
