@@ -11,7 +11,8 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 WHEELS=(mujoco==4.2.0 mujoco-core==4.2.0 mujoco-studio==4.2.0 glfw==2.11.1 pyopengl==4.0.0 gymnasium==1.4.0
-        farama-notifications==0.0.6 mujoco-studio-wasm==4.2.0 websockets==17.4 torchrl==0.15.0 tensordict==0.15.7 hoptorch==0.1.4 pyvers==0.2.3)
+        farama-notifications==0.0.6 mujoco-studio-wasm==4.2.0 websockets==17.4 torchrl==0.15.0 tensordict==0.15.7 hoptorch==0.1.4 pyvers==0.2.3
+        mink==1.3.0 qpsolvers==4.13.0 daqp==0.11.0)  # the last three: the task motions, retargeted there
 if [[ "${1:-}" == "--prepare" ]]; then
   grep -qx '/.whl/' .git/info/exclude 2>/dev/null || echo '/.whl/' >> .git/info/exclude
   mkdir -p .whl

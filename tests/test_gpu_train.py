@@ -10,14 +10,17 @@ import pytest
 def test_the_whole_lease_runs_on_the_cpu(tmp_path, load_benchmark):
     script = load_benchmark("gpu_train")
     assert script.main(["--device", "cpu", "--out", str(tmp_path), "--worlds", "4", "8", "--budget-s", "2",
-                        "--torch-threads", "1"]) == 0
+                        "--torch-threads", "1", "--motions", "builtin"]) == 0
     report = json.loads((tmp_path / "report.json").read_text())
     assert report["check"]["ok"] and report["check"]["actor_max_abs_diff"] == 0.0
     assert [row["worlds"] for row in report["throughput"]] == [4, 8]
     assert [row["batch"] for row in report["torch_step"]] == [4, 8]
     assert all(row["ok"] and row["max_gap"] < 1e-9 and row["torch_ms"] > 0 for row in report["torch_step"])
     assert all(row["stepping_env_steps_per_s"] > 0 and row["iteration_s"] > 0 for row in report["throughput"])
-    assert report["training"]["config"]["num_envs"] == 8 and report["training"]["iterations"] >= 1
+    config = report["training"]["config"]
+    assert config["num_envs"] == 8 and report["training"]["iterations"] >= 1
+    # The CPU run's curriculum: from level 3, the next level after 1,536,000 env steps (8,000 iterations of 8 x 24).
+    assert config["start_level"] == 3 and config["level_iterations"] == 8000
     assert {p.name for p in (tmp_path / "tracker").iterdir()} >= {"checkpoint.pt", "policy.pt", "history.json"}
     assert "| 8 |" in (tmp_path / "throughput.md").read_text()
     # Everything that comes back fits the device tool's limits: at most 8 files, 16 MiB each.
@@ -44,3 +47,33 @@ def test_the_lease_on_warp_physics_checks_it_against_c_mujoco(tmp_path, load_ben
     assert check["ok"] and check["same_terminations"] and check["max_obs_gap"] <= 1e-3
     assert check["max_reward_gap"] <= 1e-5
     assert report["throughput"][0]["physics"] == "warp" and report["training"]["config"]["physics"] == "warp"
+
+
+def test_the_curriculum_timer_is_the_cpu_runs_in_env_steps_and_the_task_set_is_built_once(tmp_path, monkeypatch,
+                                                                                        load_benchmark):
+    script = load_benchmark("gpu_train")
+    assert script.level_iterations(1_536_000, 64) == 1000  # the CPU run's own schedule
+    assert script.level_iterations(1_536_000, 4096) == 16 and script.level_iterations(10, 8192) == 1
+    commands = []
+
+    def build(command, **_):  # the builder writes its folder
+        commands.append(command)
+        __import__("pathlib").Path(command[3]).mkdir(parents=True)
+
+    monkeypatch.setattr(script.subprocess, "run", build)
+    folder = tmp_path / "task_train"
+    assert script.task_motions(folder) == str(folder) == script.task_motions(folder)
+    assert len(commands) == 1 and commands[0][1:] == ["-m", "generation.data.heldout", str(folder), "--split", "train",
+                                                      "--set", "tasks", "--per-task", "8", "--with-builtin"]
+
+
+def test_the_lease_carries_the_versions_this_checkout_runs():
+    import importlib.metadata
+    import re
+    from pathlib import Path
+
+    script = (Path(__file__).resolve().parents[1] / "benchmarks" / "gpu_train.sh").read_text()
+    pins = re.findall(r"([A-Za-z0-9_.-]+)==([0-9][^\s)]*)", re.search(r"WHEELS=\((.*?)\)", script, re.S).group(1))
+    assert {"mujoco", "torchrl", "mink", "qpsolvers", "daqp"} <= {name for name, _ in pins}
+    for name, version in pins:
+        assert importlib.metadata.version(name) == version, name
