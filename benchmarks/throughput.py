@@ -159,34 +159,54 @@ def _process_ceiling(model, states: np.ndarray, ctrl: np.ndarray, decimation: in
     """The machine's own two-core figure: the batch split over ``cores`` processes (nothing shared, no
     barrier but the round's end) against one process with all of it, rounds interleaved."""
     import multiprocessing
+    from multiprocessing.connection import wait
 
     context = multiprocessing.get_context("spawn")
     groups = {1: [np.arange(len(states))], cores: np.array_split(np.arange(len(states)), cores)}
-    pools = {}
-    for processes, parts in groups.items():
-        pools[processes] = []
-        for part in parts:
-            parent, child = context.Pipe()
-            worker = context.Process(target=_ceiling_worker, args=(child, model, states[part], ctrl[part], decimation),
-                                     daemon=True)
-            worker.start()
-            pools[processes].append((parent, worker))
+    pools: dict[int, list] = {}
+
+    def dead(worker) -> RuntimeError:
+        worker.join(timeout=10)
+        return RuntimeError(f"a ceiling worker exited with status {worker.exitcode}")
 
     def run_round(pool) -> None:
-        for parent, _ in pool:
-            parent.send(per_round)
-        for parent, _ in pool:
-            parent.recv()
+        for parent, worker in pool:
+            try:
+                parent.send(per_round)
+            except OSError as error:
+                raise dead(worker) from error
+        for parent, worker in pool:
+            # A worker that dies would leave recv() waiting for good: wait on its exit as well.
+            if parent not in wait([parent, worker.sentinel]):
+                raise dead(worker)
+            try:
+                parent.recv()
+            except (EOFError, OSError) as error:
+                raise dead(worker) from error
 
     try:
+        for processes, parts in groups.items():
+            pools[processes] = []
+            for part in parts:
+                parent, child = context.Pipe()
+                worker = context.Process(target=_ceiling_worker, daemon=True,
+                                         args=(child, model, states[part], ctrl[part], decimation))
+                worker.start()
+                child.close()  # the worker's end lives in the worker only, so its death closes the pipe
+                pools[processes].append((parent, worker))
         for _ in range(rounds + 1):
             for processes, pool in pools.items():
                 timed("separate processes", processes, run_round, pool)
     finally:
         for pool in pools.values():
             for parent, worker in pool:
-                parent.send(None)
+                try:
+                    parent.send(None)
+                except OSError:
+                    pass
                 worker.join(timeout=10)
+                if worker.is_alive():
+                    worker.terminate()
 
 
 def physics_thread_scaling(num_envs: int, steps: int, seed: int, rounds: int = 20) -> dict[str, float]:

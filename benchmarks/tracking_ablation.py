@@ -49,6 +49,15 @@ def trained_iteration(run: Path) -> int:
     return int(records[-1]["iteration"]) if records else 0
 
 
+def saved_level_iterations(run: Path) -> int | None:
+    """The curriculum timer a run in ``run`` trains with (runs older than the setting: the default), or None."""
+    from agents.torchrl.checkpoint_io import load_checkpoint
+    from agents.torchrl.train import saved_setting
+
+    checkpoint = run / CHECKPOINT_NAME
+    return saved_setting(load_checkpoint(checkpoint)["config"], "level_iterations") if checkpoint.exists() else None
+
+
 def built_set(folder: Path, split: str, per_task: int, with_builtin: bool) -> str:
     """The task set's ``split`` in ``folder``, written by ``generation.data.heldout`` unless it is there."""
     if not folder.is_dir():  # built beside it and renamed, so an interrupted build is not taken for a set
@@ -105,6 +114,13 @@ def main(argv: list[str] | None = None) -> int:
         args.motions = built_set(args.out / "motions_train", "train", args.per_task, with_builtin=True)
     if args.heldout is None:
         args.heldout = built_set(args.out / "motions_heldout", "heldout", args.heldout_per_task, with_builtin=False)
+    if not args.no_train and args.level_iterations is not None:
+        for variant in args.variants:
+            held = saved_level_iterations(args.out / variant)
+            if held is not None and held != args.level_iterations:
+                print(f"tracking_ablation: {args.out / variant} trained with --level-iterations {held}, not "
+                      f"{args.level_iterations}; give a new --out for a comparison at another schedule", file=sys.stderr)
+                return 2
     for variant in args.variants:
         run = args.out / variant
         if not args.no_train and trained_iteration(run) < args.iterations:

@@ -20,7 +20,7 @@ def test_the_whole_lease_runs_on_the_cpu(tmp_path, load_benchmark):
     config = report["training"]["config"]
     assert config["num_envs"] == 8 and report["training"]["iterations"] >= 1
     # The CPU run's curriculum: from level 3, the next level after 1,536,000 env steps (8,000 iterations of 8 x 24).
-    assert config["start_level"] == 3 and config["level_iterations"] == 8000
+    assert config["start_level"] == 3 and config["level_iterations"] == 8000 and config["epochs"] == 3
     assert {p.name for p in (tmp_path / "tracker").iterdir()} >= {"checkpoint.pt", "policy.pt", "history.json"}
     assert "| 8 |" in (tmp_path / "throughput.md").read_text()
     # Everything that comes back fits the device tool's limits: at most 8 files, 16 MiB each.
@@ -77,3 +77,20 @@ def test_the_lease_carries_the_versions_this_checkout_runs():
     assert {"mujoco", "torchrl", "mink", "qpsolvers", "daqp"} <= {name for name, _ in pins}
     for name, version in pins:
         assert importlib.metadata.version(name) == version, name
+
+
+def test_bad_settings_and_a_failed_motion_build_are_one_line_and_status_2(tmp_path, capsys, monkeypatch,
+                                                                          load_benchmark):
+    script = load_benchmark("gpu_train")
+    for flags in (["--start-level", "0"], ["--start-level", "11"], ["--level-env-steps", "0"], ["--epochs", "0"]):
+        assert script.main(["--device", "cpu", "--out", str(tmp_path / "bad"), *flags]) == 2
+        assert "--start-level" in capsys.readouterr().err
+
+    def fail(command, **_):
+        raise script.subprocess.CalledProcessError(1, command)
+
+    monkeypatch.setattr(script.subprocess, "run", fail)
+    assert script.main(["--device", "cpu", "--out", str(tmp_path / "build")]) == 2
+    assert "building the task motions failed" in capsys.readouterr().err
+    report = json.loads((tmp_path / "build" / "report.json").read_text())
+    assert report["args"]["motions"] == "tasks" and "status 1" in report["motions"]["error"]

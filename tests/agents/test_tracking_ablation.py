@@ -22,6 +22,7 @@ def test_each_variant_trains_once_to_the_budget_and_all_are_scored_together(tmp_
     _fake_run(out / "ours", 5)  # done
     _fake_run(out / "wo_fc", 3)  # interrupted
     (out / "wo_as").mkdir(parents=True)  # never started: its policy is missing after the (faked) training
+    monkeypatch.setattr(ablation, "saved_level_iterations", lambda run: 2 if (run / "checkpoint.pt").exists() else None)
     code = ablation.main(["--out", str(out), "--iterations", "5", "--variants", "ours", "wo_fc", "wo_as",
                           "--motions", "builtin", "--heldout", "builtin", "--init-std", "0.3", "--seed", "4",
                           "--level-iterations", "2"])
@@ -70,3 +71,16 @@ def test_the_task_sets_are_built_once_and_never_taken_half_written(tmp_path, mon
     assert ablation.built_set(target, "train", 2, with_builtin=True) == str(target)
     assert target.is_dir() and "--with-builtin" in calls[-1] and calls[-1][calls[-1].index("--split") + 1] == "train"
     assert ablation.built_set(target, "train", 2, with_builtin=True) == str(target) and len(calls) == 2
+
+
+def test_runs_of_another_curriculum_schedule_are_refused_not_rescored(tmp_path, capsys, load_benchmark):
+    from agents.torchrl.checkpoint_io import save_checkpoint
+
+    ablation = load_benchmark("tracking_ablation")
+    old = tmp_path / "abl" / "ours"
+    old.mkdir(parents=True)
+    save_checkpoint({"config": {"variant": "ours"}}, old / "checkpoint.pt")  # saved before the setting: 2,000
+    assert ablation.saved_level_iterations(old) == 2000 and ablation.saved_level_iterations(tmp_path) is None
+    code = ablation.main(["--out", str(tmp_path / "abl"), "--iterations", "5", "--variants", "ours",
+                          "--motions", "builtin", "--heldout", "builtin", "--level-iterations", "300"])
+    assert code == 2 and "trained with --level-iterations 2000" in capsys.readouterr().err
