@@ -94,3 +94,39 @@ def test_bad_settings_and_a_failed_motion_build_are_one_line_and_status_2(tmp_pa
     assert "building the task motions failed" in capsys.readouterr().err
     report = json.loads((tmp_path / "build" / "report.json").read_text())
     assert report["args"]["motions"] == "tasks" and "status 1" in report["motions"]["error"]
+
+
+BLOCKER = '''
+import sys
+
+
+class _Absent:
+    """The packages the lease leaves behind (gpu_train.sh): importing one fails, as on the GPU image."""
+
+    def find_spec(self, name, path=None, target=None):
+        if name.split(".")[0] in ("mujoco_studio", "mujoco_studio_wasm", "OpenGL", "glfw", "websockets"):
+            raise ImportError(f"{name} is not carried to the GPU machine")
+
+
+sys.meta_path.insert(0, _Absent())
+'''
+
+
+def test_the_lease_runs_without_the_viewer_packages_it_leaves_behind(tmp_path):
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    (tmp_path / "site").mkdir()
+    (tmp_path / "site" / "sitecustomize.py").write_text(BLOCKER)
+    env = {**os.environ, "PYTHONPATH": f"{tmp_path / 'site'}{os.pathsep}{root}", "OMP_NUM_THREADS": "1"}
+    result = subprocess.run([sys.executable, str(root / "benchmarks" / "gpu_train.py"), "--device", "cpu", "--out",
+                             str(tmp_path / "out"), "--worlds", "4", "--budget-s", "1", "--torch-threads", "1",
+                             "--no-torch-step", "--motions", "builtin"], env=env, capture_output=True, text=True,
+                            timeout=600)
+    assert result.returncode == 0, result.stderr[-2000:]
+    assert json.loads((tmp_path / "out" / "report.json").read_text())["training"]["iterations"] >= 1
+    probe = subprocess.run([sys.executable, "-c", "import OpenGL"], env=env, capture_output=True, text=True)
+    assert probe.returncode != 0 and "not carried" in probe.stderr  # the blocker works
