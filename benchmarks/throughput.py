@@ -154,10 +154,15 @@ def _ceiling_worker(connection, model, states: np.ndarray, ctrl: np.ndarray, dec
         connection.send(time.perf_counter() - start)
 
 
+CEILING_WAYS = {"separate processes": 1, "separate processes, one barrier a round": None}
+
+
 def _process_ceiling(model, states: np.ndarray, ctrl: np.ndarray, decimation: int, cores: int, per_round: int,
                      rounds: int, timed) -> None:
-    """The machine's own two-core figure: the batch split over ``cores`` processes (nothing shared, no
-    barrier but the round's end) against one process with all of it, rounds interleaved."""
+    """The machine's own two-core figure: the batch split over ``cores`` processes that share nothing,
+    against one process with all of it, rounds interleaved. Two ways (:data:`CEILING_WAYS`): the
+    processes wait for each other after every control step, as an env's stepper must, or only at the
+    end of each round of ``per_round`` control steps."""
     import multiprocessing
     from multiprocessing.connection import wait
 
@@ -169,10 +174,10 @@ def _process_ceiling(model, states: np.ndarray, ctrl: np.ndarray, decimation: in
         worker.join(timeout=10)
         return RuntimeError(f"a ceiling worker exited with status {worker.exitcode}")
 
-    def run_round(pool) -> None:
+    def advance(pool, control_steps: int) -> None:
         for parent, worker in pool:
             try:
-                parent.send(per_round)
+                parent.send(control_steps)
             except OSError as error:
                 raise dead(worker) from error
         for parent, worker in pool:
@@ -184,6 +189,13 @@ def _process_ceiling(model, states: np.ndarray, ctrl: np.ndarray, decimation: in
             except (EOFError, OSError) as error:
                 raise dead(worker) from error
 
+    def run_round(pool, barrier_every: int | None) -> None:
+        if barrier_every is None:
+            advance(pool, per_round)
+        else:
+            for _ in range(per_round // barrier_every):
+                advance(pool, barrier_every)
+
     try:
         for processes, parts in groups.items():
             pools[processes] = []
@@ -194,9 +206,10 @@ def _process_ceiling(model, states: np.ndarray, ctrl: np.ndarray, decimation: in
                 worker.start()
                 child.close()  # the worker's end lives in the worker only, so its death closes the pipe
                 pools[processes].append((parent, worker))
-        for _ in range(rounds + 1):
-            for processes, pool in pools.items():
-                timed("separate processes", processes, run_round, pool)
+        for name, barrier_every in CEILING_WAYS.items():
+            for _ in range(rounds + 1):
+                for processes, pool in pools.items():
+                    timed(name, processes, run_round, pool, barrier_every)
     finally:
         for pool in pools.values():
             for parent, worker in pool:
@@ -220,9 +233,10 @@ def physics_thread_scaling(num_envs: int, steps: int, seed: int, rounds: int = 2
     states at every round: a fallen robot costs more than a standing one, and one batch stepped at
     both thread counts would time them on different states. Each takes ``rounds`` turns of
     ``steps // rounds`` control steps per thread count; the speed-up is the ratio of the medians of
-    the per-round times. The fifth, "separate processes", is the machine's ceiling for any stepper: the
-    batch split over one process per core, each with its own MjData, against one process with the whole
-    batch (on a shared virtual machine the cores' own speed-up can fall well short of 2).
+    the per-round times. The last two are the machine's ceiling for any stepper: the batch split over one
+    process per core, each with its own MjData, against one process with the whole batch, waiting for
+    each other after every control step (as the env's stepper does) or once a round (on a shared virtual
+    machine the cores' own speed-up can fall well short of 2).
     """
     from mujoco import rollout
 
@@ -305,7 +319,7 @@ def physics_thread_scaling(num_envs: int, steps: int, seed: int, rounds: int = 2
         _process_ceiling(model, states, ctrl, decimation, cores, per_round, rounds, timed)
     env.close()
     speedup = {name: float(np.median(times[(name, 1)][1:]) / np.median(times[(name, cores)][1:]))
-               for name in ("env stepper", "python loop", "mujoco.rollout", "mujoco.batch", "separate processes")
+               for name in ("env stepper", "python loop", "mujoco.rollout", "mujoco.batch", *CEILING_WAYS)
                if (name, 1) in times and (name, cores) in times}
     speedup["cores"] = cores
     return speedup

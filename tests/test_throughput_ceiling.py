@@ -36,7 +36,7 @@ def test_every_round_of_both_process_counts_is_timed(throughput):
         times.setdefault((name, processes), []).append(1.0)
 
     throughput._process_ceiling(MODEL, _states(4), np.zeros((4, 0)), 2, 2, per_round=3, rounds=2, timed=timed)
-    assert times == {("separate processes", 1): [1.0] * 3, ("separate processes", 2): [1.0] * 3}
+    assert times == {(name, processes): [1.0] * 3 for name in throughput.CEILING_WAYS for processes in (1, 2)}
 
 
 def test_a_worker_that_dies_is_an_error_not_a_hang(throughput):
