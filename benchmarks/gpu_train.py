@@ -16,7 +16,7 @@ here on the CPU to check everything but the speed (``--device cpu --budget-s 60 
    ``--device`` plus the PPO update there).
 3. **Training.** ``zerowbc train``'s trainer with ``--device`` (and ``--physics``) at the largest measured world count
    whose iteration took at most ``--max-iteration-s``, warm-started from the shipped tracker, on
-   ``--motions`` until ``--budget-s`` is spent; checkpoints as usual. The default, ``tasks``, builds the
+   ``--motions`` until ``--budget-s`` is spent; checkpoints as usual. The default on C MuJoCo, ``tasks``, builds the
    task set's train split there first (``python -m generation.data.heldout DIR --split train --set tasks
    --per-task 8 --with-builtin``, the CPU runs' set, about half a minute; too large to carry; built here
    it is bit for bit ``runs/task_train``, there with the image's own NumPy and SciPy).
@@ -251,8 +251,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--budget-s", type=float, default=390.0, help="wall-clock seconds of training")
     parser.add_argument("--max-iteration-s", type=float, default=20.0,
                         help="the largest world count whose iteration takes at most this trains")
-    parser.add_argument("--motions", default="tasks",
-                        help="tasks (default: the task set's train split, built here), builtin, or a folder")
+    parser.add_argument("--motions",
+                        help="tasks (the task set's train split, built here; the default with --physics mujoco), "
+                             "builtin (the default with --physics warp, which runs no scene props), or a folder")
     parser.add_argument("--start-level", type=int, default=3, help="the curriculum's starting rating (the CPU run's)")
     parser.add_argument("--epochs", type=int, default=3, help="PPO epochs per iteration (the CPU run's)")
     parser.add_argument("--level-env-steps", type=int, default=1_536_000,
@@ -264,6 +265,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--no-torch-step", dest="torch_step", action="store_false",
                         help="skip timing the step kernel's evaluation on the device (torch_step) at each world count")
     args = parser.parse_args(argv)
+    if args.motions is None:
+        args.motions = "builtin" if args.physics == "warp" else "tasks"
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     report: dict = {"versions": versions(), "args": dict(vars(args))}  # a copy: args.motions is resolved below
@@ -276,6 +279,10 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     from zerowbc_envs.curriculum.progressive import MAX_RATING, MIN_RATING
 
+    if args.motions == "tasks" and args.physics == "warp":
+        print("gpu_train: the task motions name scene props, which --physics warp does not simulate; "
+              "use --motions builtin or a folder of clips without props", file=sys.stderr)
+        return 2
     if args.level_env_steps < 1 or not MIN_RATING <= args.start_level <= MAX_RATING or args.epochs < 1:
         print(f"gpu_train: --level-env-steps and --epochs must be >= 1 and --start-level a rating "
               f"{MIN_RATING}-{MAX_RATING}", file=sys.stderr)

@@ -85,6 +85,8 @@ def test_bad_settings_and_a_failed_motion_build_are_one_line_and_status_2(tmp_pa
     for flags in (["--start-level", "0"], ["--start-level", "11"], ["--level-env-steps", "0"], ["--epochs", "0"]):
         assert script.main(["--device", "cpu", "--out", str(tmp_path / "bad"), *flags]) == 2
         assert "--start-level" in capsys.readouterr().err
+    assert script.main(["--device", "cpu", "--out", str(tmp_path / "bad"), "--physics", "warp", "--motions", "tasks"]) == 2
+    assert "scene props" in capsys.readouterr().err
 
     def fail(command, **_):
         raise script.subprocess.CalledProcessError(1, command)
