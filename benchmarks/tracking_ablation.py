@@ -114,12 +114,15 @@ def main(argv: list[str] | None = None) -> int:
         args.motions = built_set(args.out / "motions_train", "train", args.per_task, with_builtin=True)
     if args.heldout is None:
         args.heldout = built_set(args.out / "motions_heldout", "heldout", args.heldout_per_task, with_builtin=False)
-    if not args.no_train and args.level_iterations is not None:
+    if not args.no_train:  # every row of one table trains at one curriculum schedule
+        from agents.torchrl.train import TrainConfig
+
+        wanted = TrainConfig().level_iterations if args.level_iterations is None else args.level_iterations
         for variant in args.variants:
             held = saved_level_iterations(args.out / variant)
-            if held is not None and held != args.level_iterations:
+            if held is not None and held != wanted:
                 print(f"tracking_ablation: {args.out / variant} trained with --level-iterations {held}, not "
-                      f"{args.level_iterations}; give a new --out for a comparison at another schedule", file=sys.stderr)
+                      f"{wanted}; give a new --out for a comparison at another schedule", file=sys.stderr)
                 return 2
     for variant in args.variants:
         run = args.out / variant

@@ -84,3 +84,7 @@ def test_runs_of_another_curriculum_schedule_are_refused_not_rescored(tmp_path, 
     code = ablation.main(["--out", str(tmp_path / "abl"), "--iterations", "5", "--variants", "ours",
                           "--motions", "builtin", "--heldout", "builtin", "--level-iterations", "300"])
     assert code == 2 and "trained with --level-iterations 2000" in capsys.readouterr().err
+    save_checkpoint({"config": {"variant": "ours", "level_iterations": 300}}, old / "checkpoint.pt")
+    code = ablation.main(["--out", str(tmp_path / "abl"), "--iterations", "5", "--variants", "ours",
+                          "--motions", "builtin", "--heldout", "builtin"])  # the flag left out: the default
+    assert code == 2 and "trained with --level-iterations 300, not 2000" in capsys.readouterr().err
