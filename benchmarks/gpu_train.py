@@ -200,12 +200,12 @@ def torch_step_rows(worlds: list[int], device: str) -> list[dict]:
     return torch_step_cost(worlds, seed=0, device=device, rounds=3)
 
 
-STEPS_PER_ENV = 24  # the trainer's rollout length, as in every CPU run
-
-
 def level_iterations(level_env_steps: int, worlds: int) -> int:
-    """The per-level timer, in iterations of ``worlds`` x 24 steps, of ``level_env_steps`` env steps (>= 1)."""
-    return max(1, round(level_env_steps / (worlds * STEPS_PER_ENV)))
+    """The per-level timer, in iterations of ``worlds`` x the trainer's rollout length, of ``level_env_steps``
+    env steps (>= 1)."""
+    from agents.torchrl.train_config import TrainConfig
+
+    return max(1, round(level_env_steps / (worlds * TrainConfig().steps_per_env)))
 
 
 def task_motions(folder: Path) -> str:
@@ -223,7 +223,7 @@ def train_config(args: argparse.Namespace, worlds: int, out_dir: Path, iteration
     from agents.torchrl.train import TrainConfig
 
     warm = SHIPPED_POLICY.parent / "warm_start.pt"
-    return TrainConfig(num_envs=worlds, steps_per_env=STEPS_PER_ENV, iterations=iterations, motions=args.motions,
+    return TrainConfig(num_envs=worlds, iterations=iterations, motions=args.motions,
                        device=args.device, physics=args.physics,
                        out_dir=str(out_dir), init_from=str(warm) if warm.is_file() else None,
                        reset_noise_scale=args.reset_noise_scale, checkpoint_every=5, tensorboard=False,

@@ -1,4 +1,4 @@
-"""benchmarks/throughput.py's separate-processes ceiling: every round is timed, and a dead worker is an error."""
+"""benchmarks/physics_scaling.py's separate-processes ceiling: every round is timed, and a dead worker is an error."""
 
 from __future__ import annotations
 
@@ -15,9 +15,9 @@ MODEL = mujoco.MjModel.from_xml_string(
 
 
 @pytest.fixture
-def throughput(load_benchmark, monkeypatch):
+def scaling(load_benchmark, monkeypatch):
     monkeypatch.syspath_prepend(str(BENCHMARKS))  # spawned workers import the module by its name
-    return load_benchmark("throughput")
+    return load_benchmark("physics_scaling")
 
 
 def _states(count: int) -> np.ndarray:
@@ -28,20 +28,20 @@ def _states(count: int) -> np.ndarray:
     return np.tile(state, (count, 1))
 
 
-def test_every_round_of_both_process_counts_is_timed(throughput):
+def test_every_round_of_both_process_counts_is_timed(scaling):
     times = {}
 
     def timed(name, processes, run, *args):
         run(*args)
         times.setdefault((name, processes), []).append(1.0)
 
-    throughput._process_ceiling(MODEL, _states(4), np.zeros((4, 0)), 2, 2, per_round=3, rounds=2, timed=timed)
-    assert times == {(name, processes): [1.0] * 3 for name in throughput.CEILING_WAYS for processes in (1, 2)}
+    scaling._process_ceiling(MODEL, _states(4), np.zeros((4, 0)), 2, 2, per_round=3, rounds=2, timed=timed)
+    assert times == {(name, processes): [1.0] * 3 for name in scaling.CEILING_WAYS for processes in (1, 2)}
 
 
-def test_a_worker_that_dies_is_an_error_not_a_hang(throughput):
+def test_a_worker_that_dies_is_an_error_not_a_hang(scaling):
     bad = np.zeros((4, 3))  # not a state of MODEL: mj_setState fails in every worker, which exits
     with pytest.raises(RuntimeError, match="ceiling worker exited"):
-        throughput._process_ceiling(MODEL, bad, np.zeros((4, 0)), 2, 2, per_round=1, rounds=1,
+        scaling._process_ceiling(MODEL, bad, np.zeros((4, 0)), 2, 2, per_round=1, rounds=1,
                                     timed=lambda name, processes, run, *args: run(*args))
-    assert sys.modules["throughput"] is throughput
+    assert sys.modules["physics_scaling"] is scaling
