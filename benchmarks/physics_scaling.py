@@ -1,7 +1,7 @@
 """Two-core over one-core speed-up of the G1's raw physics, the env's stepper beside its peers and this
 machine's own ceiling (``benchmarks/throughput.py`` prints it; split out as one concept).
 
-    python -c "import sys; sys.path.insert(0, 'benchmarks'); from physics_scaling import physics_thread_scaling as f; print(f(64, 100, 0))"
+    python benchmarks/physics_scaling.py [--num-envs 64] [--steps 100] [--seed 0]
 """
 
 from __future__ import annotations
@@ -204,3 +204,23 @@ def physics_thread_scaling(num_envs: int, steps: int, seed: int, rounds: int = 2
                if (name, 1) in times and (name, cores) in times}
     speedup["cores"] = cores
     return speedup
+
+
+def main(argv: list[str] | None = None) -> int:
+    import argparse
+
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--num-envs", type=int, default=64)
+    parser.add_argument("--steps", type=int, default=100, help="control steps per way and thread count")
+    parser.add_argument("--seed", type=int, default=0)
+    args = parser.parse_args(argv)
+    if args.num_envs < 2 or args.steps < 1:
+        parser.error("--num-envs must be >= 2 and --steps >= 1")
+    scaling = physics_thread_scaling(args.num_envs, args.steps, args.seed)
+    print(f"raw physics alone, {args.num_envs} robots, {scaling.pop('cores')} cores over 1 (medians of interleaved "
+          "rounds): " + ", ".join(f"{name} {value:.2f}x" for name, value in scaling.items()))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

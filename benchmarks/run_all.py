@@ -76,6 +76,7 @@ STEPS: tuple[Step, ...] = (
          ("--dataset", "{dataset}", "--tokenizer", "cpu=checkpoints/tokenizer_cpu", "--out", "{out}/tokenizer"),
          ("--dataset", "{dataset}", "--tokenizer", "cpu=checkpoints/tokenizer_cpu", "--max-clips", "4",
           "--out", "{out}/tokenizer")),
+    Step("physics_scaling", "physics_scaling.py", (), ("--num-envs", "8", "--steps", "20")),
     Step("evaluator", "evaluator_table.py", ("--dataset", "{dataset}", "--out", "{out}/evaluator"),
          ("--dataset", "{dataset}", "--repetitions", "2", "--out", "{out}/evaluator")),
     Step("evaluator_placement", "evaluator_table.py",
