@@ -110,7 +110,7 @@ def env_config(physics: str, device: str, **changes):
 
 def stepping_rate(worlds: int, physics: str = "mujoco", device: str = "cpu", steps: int = 24) -> float:
     """Env steps per second of the native vector env at ``worlds`` with random actions and partial resets
-    (warp: ``reset_device`` / ``step_device``, actions and outputs on ``device``)."""
+    (warp: ``reset_device`` / ``step_device``, actions, outputs and resets on ``device``)."""
     from gymnasium.vector import AutoresetMode
 
     from zerowbc_envs.tasks.tracking.vector_env import G1InteractiveTrackingVectorEnv
@@ -119,7 +119,7 @@ def stepping_rate(worlds: int, physics: str = "mujoco", device: str = "cpu", ste
     rng = np.random.default_rng(0)
     actions = rng.normal(size=(worlds, 29)).astype(np.float32)
     if physics == "warp":
-        env.reset_device(seed=0)
+        env.reset_device(seed=0, resets="device")
         actions = torch.as_tensor(actions, device=env.device_tracking.device)
 
         def step():
@@ -165,7 +165,7 @@ def check_physics(device: str, worlds: int = 8, steps: int = 20) -> dict:
     beside = np.ones(c.single_observation_space["critic"].shape[0], dtype=bool)
     beside[contact] = False
     obs, _ = c.reset(seed=5)
-    w.reset_device(seed=5)
+    w.reset_device(seed=5, resets="host")  # the C env's streams: the same starts and pushes
     rng = np.random.default_rng(0)
     obs_gap = contact_gap = reward_gap = 0.0
     same_terminations = True

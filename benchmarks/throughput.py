@@ -14,6 +14,8 @@ Measured side by side in one run, on the same states:
    device this is the correctness path (float32 kernels run one thread at a time), not a speed path.
    Then the whole env step at that batch, interleaved: C MuJoCo, warp stepped from the host (actions
    and observations as NumPy arrays), and warp stepped on its device (``step_device``: tensors there).
+   And a partial reset on the warp device's env, domain randomization on: drawn on the host and copied
+   over (``reset_device(resets="host")``) against drawn and written there (``resets="device"``).
 
 Run: ``python benchmarks/throughput.py [--steps 2000] [--batch-sizes 1 8 32 64 128] [--scene-batch 32]
 [--warp [--warp-batch 32] [--warp-device cpu]]``.
@@ -224,6 +226,37 @@ def warp_env_step(num_envs: int, steps: int, seed: int, device: str = "cpu", rou
     return {"rates": rate, "control_steps": per_round * rounds}
 
 
+def warp_reset_cost(num_envs: int, share: float, seed: int, device: str = "cpu", rounds: int = 5) -> dict:
+    """Milliseconds per ``reset_device(mask)`` of ``share`` of ``num_envs`` worlds (at least one), randomized
+    physics on: host resets against device resets, interleaved, medians of ``rounds`` (after one untimed)."""
+    import torch
+    from gymnasium.vector import AutoresetMode
+
+    from zerowbc_envs.tasks.tracking.config import TrackingEnvConfig
+    from zerowbc_envs.tasks.tracking.vector_env import G1InteractiveTrackingVectorEnv
+
+    config = TrackingEnvConfig.for_training(backend="warp", warp_device=device)
+    envs = {where: G1InteractiveTrackingVectorEnv(num_envs, config, autoreset_mode=AutoresetMode.DISABLED)
+            for where in ("host", "device")}
+    for where, env in envs.items():
+        env.reset_device(seed=seed, resets=where)
+    rng = np.random.default_rng(seed)
+    count = max(1, round(share * num_envs))
+    times: dict[str, list[float]] = {where: [] for where in envs}
+    for _ in range(rounds + 1):
+        mask = np.zeros(num_envs, dtype=bool)
+        mask[rng.choice(num_envs, count, replace=False)] = True
+        for where, env in envs.items():
+            start = time.perf_counter()
+            policy, _ = env.reset_device(torch.as_tensor(mask))
+            policy.sum().item()  # waits for the device
+            times[where].append(time.perf_counter() - start)
+    for env in envs.values():
+        env.close()
+    ms = {where: 1e3 * float(np.median(t[1:])) for where, t in times.items()}
+    return {"resets": count, "host_ms": ms["host"], "device_ms": ms["device"], "host_over_device": ms["host"] / ms["device"]}
+
+
 TORCH_STEP_ATOL = 1e-9  # float64 on both sides, the same operations: measured <= 2.2e-16
 
 
@@ -404,6 +437,13 @@ def main() -> None:
               "interleaved rounds):\n\n| path | env steps/s | / C MuJoCo |\n|---|---:|---:|")
         for name, rate in step["rates"].items():
             print(f"| {name} | {rate:.0f} | {rate / c_rate:.4f} |")
+        print(f"\na partial reset of the device-stepped env, {args.warp_batch} robots, randomized physics (medians "
+              "of 5 interleaved rounds):\n\n| worlds reset | on the host, ms | on the device, ms | host / device |"
+              "\n|---:|---:|---:|---:|")
+        for share in (0.1, 1.0):
+            cost = warp_reset_cost(args.warp_batch, share, args.seed, args.warp_device)
+            print(f"| {cost['resets']} | {cost['host_ms']:.1f} | {cost['device_ms']:.1f} | "
+                  f"{cost['host_over_device']:.2f} |")
     if args.torch_step is not None:
         print(f"\nthe step kernel's evaluation, numba (1 thread) against torch_step on {args.torch_device} "
               "(medians of 5 interleaved rounds):\n")

@@ -7,7 +7,8 @@ keep their observation exactly). Episode summaries and reward terms are read fro
 (``drain_episodes``, ``drain_reward_terms``), as the trainer does. Works on either physics backend.
 With ``TrackingEnvConfig(backend="warp")`` it steps on the warp device by default (``device_step``:
 the native env's ``step_device`` / ``reset_device``, tensors kept where the worlds are; a ``device``
-other than theirs is refused). Otherwise, and with ``device_step=False``, the observation and reward
+other than theirs is refused), and resets there too (``resets="device"``; "host" draws them from the
+sub-environments' streams, as the host env does, and copies them over). Otherwise, and with ``device_step=False``, the observation and reward
 kernel runs on the host, so each step moves the action to the host and the observation to ``device``.
 """
 
@@ -39,8 +40,11 @@ class TrackingTorchEnv(EnvBase):
     """``num_envs`` G1 tracking environments as one TorchRL env (see the module doc)."""
 
     def __init__(self, num_envs: int, config: TrackingEnvConfig | None = None, motions=None,
-                 device: str | torch.device | None = None, device_step: bool | None = None) -> None:
+                 device: str | torch.device | None = None, device_step: bool | None = None,
+                 resets: str = "device") -> None:
         config = config or TrackingEnvConfig()
+        if resets not in ("host", "device"):
+            raise ValueError(f"resets must be 'host' or 'device', got {resets!r}")
         on_device = config.backend == "warp" if device_step is None else bool(device_step)
         if on_device and config.backend != "warp":
             raise ValueError("device_step needs TrackingEnvConfig(backend='warp')")
@@ -52,6 +56,7 @@ class TrackingTorchEnv(EnvBase):
             device = worlds
         super().__init__(device="cpu" if device is None else device, batch_size=torch.Size([num_envs]))
         self.device_step = on_device
+        self.resets = resets  # where a device-stepped env resets (vector_env.reset_device)
         self.native = G1InteractiveTrackingVectorEnv(num_envs, config, motions, autoreset_mode=AutoresetMode.DISABLED)
         spaces = self.native.single_observation_space
         n = num_envs
@@ -78,7 +83,7 @@ class TrackingTorchEnv(EnvBase):
         if tensordict is not None and "_reset" in tensordict.keys():
             mask = tensordict["_reset"].reshape(-1)
         if self.device_step:
-            policy, critic = self.native.reset_device(mask)
+            policy, critic = self.native.reset_device(mask, resets=self.resets)
             observation = {"policy": policy, "critic": critic}
         else:
             options = None if mask is None else {"reset_mask": mask.cpu().numpy()}
@@ -109,7 +114,7 @@ class TrackingTorchEnv(EnvBase):
     def _set_seed(self, seed: int | None) -> None:
         # Sub-env i draws from seed + i, as the Gymnasium vector env seeded with ``seed``.
         if self.device_step:
-            self.native.reset_device(seed=seed)
+            self.native.reset_device(seed=seed, resets=self.resets)
         else:
             self.native.reset(seed=seed)
 

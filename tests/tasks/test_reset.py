@@ -8,7 +8,7 @@ from support.tracking import scipy_rot, turning_clip
 
 from zerowbc_envs.robots import g1
 from zerowbc_envs.tasks.tracking.reference import ReferenceBank
-from zerowbc_envs.tasks.tracking.reset import NOISE_DIM, reference_state
+from zerowbc_envs.tasks.tracking.reset import NOISE_DIM, WORK_DIM, reference_state
 
 
 def test_noisy_reference_state_by_hand():
@@ -22,7 +22,7 @@ def test_noisy_reference_state_by_hand():
     qpos, qvel = np.empty(model.nq), np.empty(model.nv)
     frame = 33
     reference_state(bank.table[frame], noise, limits, idx.root_qpos, idx.root_qvel, idx.joint_qpos, idx.joint_qvel,
-                    qpos, qvel)
+                    np.empty(WORK_DIM), qpos, qvel)
     np.testing.assert_allclose(qpos[idx.root_qpos[:3]], clip.root_pos[frame] + noise[:3])
     roll, pitch, yaw = noise[3:6]
     expected = scipy_rot(clip.root_quat[frame]) * Rotation.from_euler("ZYX", [yaw, pitch, roll])

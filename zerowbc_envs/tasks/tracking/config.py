@@ -225,8 +225,13 @@ class DomainRandomizationConfig:
     push_lin_vel: tuple[float, float, float] = (0.5, 0.5, 0.2)
     push_ang_vel: tuple[float, float, float] = (0.52, 0.52, 0.78)
     pushes: bool = True
+    # Resets on the warp device (``reset_device(resets="device")``) take one of this many parameter sets,
+    # drawn ahead: their derived constants (mj_setConst) are computed on the host, once.
+    device_draws: int = 256
 
     def __post_init__(self) -> None:
+        if isinstance(self.device_draws, bool) or not isinstance(self.device_draws, int) or self.device_draws < 1:
+            raise ValueError(f"device_draws must be an integer >= 1, got {self.device_draws!r}")
         _check_numbers(self, "> 0", "friction", "kp_scale", "kd_scale", "push_interval_s")
         _check_numbers(self, "any", "torso_added_mass")
         _check_numbers(self, ">= 0", "torso_com_offset", "push_lin_vel", "push_ang_vel")

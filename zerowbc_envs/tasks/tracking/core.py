@@ -40,7 +40,7 @@ from zerowbc_envs.tasks.tracking.kernel import (
 )
 from zerowbc_envs.tasks.tracking.physics import BatchedPhysics
 from zerowbc_envs.tasks.tracking.reference import REF_COLUMNS, ReferenceBank
-from zerowbc_envs.tasks.tracking.reset import NOISE_DIM, reference_state
+from zerowbc_envs.tasks.tracking.reset import NOISE_DIM, WORK_DIM, reference_state
 from zerowbc_envs.tasks.tracking.scenes import TaskScenes
 
 logger = logging.getLogger(__name__)
@@ -295,7 +295,7 @@ class TrackingCore:
         qpos, qvel = np.empty(self.model.nq), np.empty(self.model.nv)
         idx = self.indices
         reference_state(row, noise, self._reset_limits, idx.root_qpos, idx.root_qvel, idx.joint_qpos,
-                        idx.joint_qvel, qpos, qvel)
+                        idx.joint_qvel, np.empty(WORK_DIM), qpos, qvel)
         return qpos, qvel
 
     # ------------------------------------------------------------------ reference swap

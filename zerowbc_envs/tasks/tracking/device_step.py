@@ -5,9 +5,12 @@ Each step runs :func:`torch_step.apply_actions` (the kernel's action step), ``Wa
 and :func:`torch_step.evaluate` (the kernel's evaluation), all from the numba kernel's own source, so no
 term is written twice. What still runs on the host, and when:
 
-* resets (reference-state initialization, the curriculum's draw, domain randomization, scene props):
-  :meth:`DeviceTracking.push` copies the reset rows of the host core to the device afterwards;
-* pushes (domain randomization): the core's host countdown and draws; the kick is added on the device;
+* with ``resets="host"`` (the default): resets (reference-state initialization, the curriculum's draw,
+  domain randomization, scene props): :meth:`DeviceTracking.push` copies the reset rows of the host
+  core to the device afterwards; pushes: the core's host countdown and draws, the kick added on the
+  device. The host's streams make the same episodes as the host step.
+  With ``resets="device"`` both run on the device (:mod:`device_reset`, :meth:`DeviceTracking.reset`),
+  from a torch generator: no scene props, and randomized physics from a set drawn ahead;
 * the end of an episode: :meth:`DeviceTracking.pull` copies the finished rows' counters and metric
   sums to the host core, for its episode summaries.
 
@@ -50,9 +53,10 @@ class DeviceTracking:
 
     ``dtype``: of the mirrors and the evaluation (default: the worlds', float32). With float64 the step
     computes what the host step does from the same float32 worlds: PD targets rounded to float32 once.
+    ``resets``: "host" (:meth:`push` after the host core's resets) or "device" (:meth:`reset`).
     """
 
-    def __init__(self, core, seed: int = 0, dtype: torch.dtype | None = None) -> None:
+    def __init__(self, core, seed: int = 0, dtype: torch.dtype | None = None, resets: str = "host") -> None:
         from zerowbc_envs.tasks.tracking.warp_physics import WarpPhysics
 
         if not isinstance(core.physics, WarpPhysics):
@@ -74,6 +78,13 @@ class DeviceTracking:
         self.generator = torch.Generator(device=self.device).manual_seed(seed)
         self._action_consts = (core.action_bound, core.default_joint_pos, core.action_scale, core._actuator_cols)
         self.layout = core.output_layout
+        if resets not in ("host", "device"):
+            raise ValueError(f"resets must be 'host' or 'device', got {resets!r}")
+        self.resets = None
+        if resets == "device":
+            from zerowbc_envs.tasks.tracking.device_reset import DeviceResets
+
+            self.resets = DeviceResets(self, seed=seed + 1)  # its own stream beside the noise's
 
     def _on(self, array: np.ndarray, dtype: torch.dtype) -> torch.Tensor:
         return torch.as_tensor(np.ascontiguousarray(array), dtype=dtype, device=self.device).clone()
@@ -84,6 +95,8 @@ class DeviceTracking:
         core, ids = self.core, torch.as_tensor(np.asarray(env_ids, dtype=np.int64), device=self.device)
         if not len(ids):
             return
+        if self.resets is not None:
+            raise ValueError("this DeviceTracking resets on the device (resets='device'): use reset")
         host = np.asarray(env_ids, dtype=np.int64)
         for mirror, array in ((self.cursor, core.cursor), (self.action, core.action),
                               (self.prev_action, core.prev_action), (self.ctrl, core.ctrl),
@@ -103,6 +116,15 @@ class DeviceTracking:
                               (self.metric_sums, core.episode_metrics.sums),
                               (self.metric_steps, core.episode_metrics.steps)):
             array[ids] = mirror[index].cpu().numpy()
+        if self.resets is not None:
+            self.resets.pull(ids, index)
+
+    def reset(self, env_ids: np.ndarray, start: tuple[int, int] | None = None) -> None:
+        """Reset the environments ``env_ids`` on the device (``resets="device"``); ``start`` = (clip, frame)
+        forces their start, as ``TrackingCore.reset_envs`` does."""
+        if self.resets is None:
+            raise ValueError("this DeviceTracking takes the host's resets (resets='host'): reset the core, then push")
+        self.resets.reset(torch.as_tensor(np.asarray(env_ids, dtype=np.int64), device=self.device), start)
 
     # ------------------------------------------------------------------ step
     def _evaluate(self) -> tuple[torch.Tensor, torch.Tensor]:
@@ -135,7 +157,10 @@ class DeviceTracking:
             raise ValueError(f"action must have shape ({core.num_envs}, 29), got {tuple(action.shape)}")
         action = action.to(self.device)
         torch_step.apply_actions(action, *self._action_consts, self.cursor, self.action, self.prev_action, self.ctrl)
-        core._apply_pushes(None, rngs, kick=core.physics.add_root_velocity_device)  # drawn on the host
+        if self.resets is None:
+            core._apply_pushes(None, rngs, kick=core.physics.add_root_velocity_device)  # drawn on the host
+        else:
+            self.resets.apply_pushes()
         self.unstable |= core.physics.step_device(self.ctrl)
         obs, out = self._evaluate()
         metrics = out[:, self.layout["metrics"]]

@@ -4,8 +4,6 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
-
 from zerowbc_envs.tasks.tracking.reference import REF_COLUMNS
 from zerowbc_envs.utils import jit_rotations as jr
 
@@ -20,30 +18,35 @@ _JV = REF_COLUMNS["joint_vel"].start
 NOISE_DIM = 41
 
 
+# Scratch of one reset: the orientation noise (4), the noisy orientation (4), the world and body
+# angular velocities (3 + 3); a caller's array, so that the same source runs batched on torch.
+WORK_DIM = 14
+
+
 @jr.jit
-def reference_state(row, noise, joint_limits, root_qpos, root_qvel, joint_qpos, joint_qvel, qpos, qvel):
+def reference_state(row, noise, joint_limits, root_qpos, root_qvel, joint_qpos, joint_qvel, work, qpos, qvel):
     """Write the noisy reference state of one table ``row`` into ``qpos``/``qvel`` (zeroed first).
 
     The orientation noise is R = R_ref Rz(yaw) Ry(pitch) Rx(roll); the angular velocity noise is in
-    the world frame; joints are clipped to ``joint_limits`` (J, 2).
+    the world frame; joints are clipped to ``joint_limits`` (J, 2). ``work``: (WORK_DIM,) scratch.
     """
     qpos[:] = 0.0
     qvel[:] = 0.0
+    delta, quat, ang_w, ang_b = work[0:4], work[4:8], work[8:11], work[11:14]
     roll, pitch, yaw = noise[3], noise[4], noise[5]
     cr, sr = math.cos(0.5 * roll), math.sin(0.5 * roll)
     cp, sp = math.cos(0.5 * pitch), math.sin(0.5 * pitch)
     cy, sy = math.cos(0.5 * yaw), math.sin(0.5 * yaw)
-    delta = np.array([cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy,
-                      cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy])
-    quat = np.empty(4)
+    delta[0] = cr * cp * cy + sr * sp * sy
+    delta[1] = sr * cp * cy - cr * sp * sy
+    delta[2] = cr * sp * cy + sr * cp * sy
+    delta[3] = cr * cp * sy - sr * sp * cy
     jr.quat_mul(row[_RQ:_RQ + 4], delta, quat)
     for i in range(3):
         qpos[root_qpos[i]] = row[_RP + i] + noise[i]
         qvel[root_qvel[i]] = row[_RV + i] + noise[6 + i]
     for i in range(4):
         qpos[root_qpos[3 + i]] = quat[i]
-    ang_w = np.empty(3)
-    ang_b = np.empty(3)
     for i in range(3):
         ang_w[i] = row[_RW + i] + noise[9 + i]
     jr.rotate(quat, ang_w, ang_b, True)

@@ -9,8 +9,7 @@ backend's :meth:`~zerowbc_envs.tasks.tracking.warp_physics.WarpPhysics.device_st
 are laid out as the kernel's (:func:`kernel.output_layout`).
 
 :func:`apply_actions` is the kernel's action step (:func:`kernel.apply_action`) on the device, the same
-way. Resets and the curriculum's sampling still run on the host, and the env does not step through
-these functions yet.
+way. The device-stepped env (device_step.py) runs both; its resets are device_reset.py's.
 """
 
 from __future__ import annotations

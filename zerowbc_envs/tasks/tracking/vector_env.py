@@ -246,12 +246,14 @@ class G1InteractiveTrackingVectorEnv(VectorEnv):
 
     # ------------------------------------------------------------------ stepping on the device (warp backend)
     def reset_device(self, mask=None, seed: int | list[int | None] | None = None,
-                     dtype: torch.dtype | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+                     dtype: torch.dtype | None = None, resets: str | None = None) -> tuple[torch.Tensor, torch.Tensor]:
         """:meth:`reset` for :meth:`step_device`: resets every sub-environment, or those of ``mask`` (num_envs,)
-        bool (a tensor or array), on the host and copies their state to the device. Returns ``(policy,
-        critic)`` tensors on the device; the other rows are exactly what they last returned. From the
-        first call on, the env steps only on the device (``step`` and ``reset`` refuse). ``dtype``: of the
-        device computation, fixed at the first call (default float32, the worlds'; see device_step.py)."""
+        bool (a tensor or array). Returns ``(policy, critic)`` tensors on the device; the other rows are
+        exactly what they last returned. From the first call on, the env steps only on the device (``step``
+        and ``reset`` refuse). Fixed at the first call: ``dtype``, of the device computation (default
+        float32, the worlds'), and ``resets``: "host" (default; reset on the host from the sub-environments'
+        streams, as :meth:`reset`, and copied to the device) or "device" (drawn and written there; see
+        device_step.py and device_reset.py)."""
         from zerowbc_envs.tasks.tracking.device_step import DeviceTracking
 
         if self.autoreset_mode != AutoresetMode.DISABLED:
@@ -260,15 +262,20 @@ class G1InteractiveTrackingVectorEnv(VectorEnv):
         if self._device is not None and dtype is not None and dtype != self._device.dtype:
             raise ValueError(f"this env steps in {self._device.dtype} on the device since its first reset_device; "
                              f"got dtype {dtype}")
+        current = None if self._device is None else ("host" if self._device.resets is None else "device")
+        if current is not None and resets is not None and resets != current:
+            raise ValueError(f"this env resets on the {current} since its first reset_device; got resets={resets!r}")
         self._seed(seed)
         # The noise generator's seed from a copy of sub-env 0's stream: its own draws stay the host's.
         noise_seed = int(copy.deepcopy(self._rngs[0]).integers(2**62))
         if self._device is None:
-            self._device = DeviceTracking(self.core, seed=noise_seed, dtype=dtype)
+            self._device = DeviceTracking(self.core, seed=noise_seed, dtype=dtype, resets=resets or "host")
             self._device_term_sums = torch.zeros(len(KERNEL_TERMS), dtype=self._device.dtype,
                                                  device=self._device.device)
         elif seed is not None:
             self._device.generator.manual_seed(noise_seed)
+            if self._device.resets is not None:
+                self._device.resets.seed(noise_seed + 1)
         dev = self._device
         if mask is None:
             mask = np.ones(self.num_envs, dtype=bool)
@@ -276,8 +283,11 @@ class G1InteractiveTrackingVectorEnv(VectorEnv):
             mask = mask.detach().cpu().numpy() if isinstance(mask, torch.Tensor) else np.asarray(mask)
             mask = mask.astype(bool).reshape(self.num_envs)
         env_ids = np.flatnonzero(mask)
-        self.core.reset_envs(env_ids, self._rngs)
-        dev.push(env_ids)
+        if dev.resets is None:
+            self.core.reset_envs(env_ids, self._rngs)
+            dev.push(env_ids)
+        else:
+            dev.reset(env_ids)
         rows = torch.as_tensor(mask, device=dev.device)
         policy, critic = dev.observe(rows)
         if self._last_device_obs is not None:

@@ -246,6 +246,7 @@ class WarpPhysics:
         self._synced = np.zeros(num_envs, dtype=bool)  # host MjData matches the world
         self._host_stale = False  # step_device ran: buffer and _ctrl lag the device until sync_host
         self._rows_current = False  # _rows hold the worlds' present qpos/qvel/sensors (set by _pack)
+        self._device_model_rows = False  # write_states changed model rows: the host's _field_rows lag them
         self._control_dt = decimation * model.opt.timestep
         self._pool = None
         self.set_num_threads(num_threads)
@@ -366,6 +367,55 @@ class WarpPhysics:
         self._synced[env] = False
         self._host_stale = True
 
+    def write_states(self, env_ids, qpos, qvel, ctrl, fields: dict | None = None) -> None:
+        """:meth:`set_state` of the worlds ``env_ids`` (a (R,) int64 tensor on the warp device) on the device, with
+        ``qpos`` (R, nq), ``qvel`` (R, nv), ``ctrl`` (R, nu) tensors there, and optionally new per-world model
+        rows (``fields``: name -> (R, ...) tensor, names of PER_WORLD_FIELDS). Their other state is reset as
+        ``mjw.reset_data`` resets it and their sensors are ``mjw.forward``'s; the other worlds are unchanged.
+        The host's ``models`` of those worlds no longer describe them."""
+        import torch
+
+        host_ids = env_ids.cpu().numpy()
+        with wp.ScopedDevice(self.device):
+            self._flush()  # a state queued on the host is older than this one
+            m, d = self.warp_model, self.warp_data
+            for name, rows in (fields or {}).items():
+                if name not in PER_WORLD_FIELDS:
+                    raise ValueError(f"{name!r} is not a per-world model field ({', '.join(PER_WORLD_FIELDS)})")
+                wp.to_torch(getattr(m, name))[env_ids] = rows.to(torch.float32)
+                self._device_model_rows = True
+            mask = torch.zeros(self.num_envs, dtype=torch.bool, device=env_ids.device)
+            mask[env_ids] = True
+            mjw.reset_data(m, d, reset=wp.from_torch(mask))
+            for target, rows in ((d.qpos, qpos), (d.qvel, qvel), (d.ctrl, ctrl)):
+                wp.to_torch(target)[env_ids] = rows.to(torch.float32)
+            # forward recomputes every world; the others keep their sensors of the last step, as on the host.
+            sensors = wp.to_torch(d.sensordata)
+            kept = sensors.clone()
+            mjw.forward(m, d)
+            sensors.copy_(torch.where(mask[:, None], sensors, kept))
+            self._needs_step1 = False
+            self._rows_current = False
+        self.unstable[host_ids] = False
+        self._flags_valid[host_ids] = False
+        self._time[host_ids] = 0.0
+        self._synced[host_ids] = False
+        self._host_stale = True
+
+    def add_root_velocity_rows(self, delta) -> None:
+        """:meth:`add_root_velocity_device` of every world at once: ``delta`` (B, 6) on the warp device, rows of
+        zeros for the worlds not kicked (their velocities stay exact)."""
+        import torch
+
+        with wp.ScopedDevice(self.device):
+            self._upload()
+            qvel = wp.to_torch(self.warp_data.qvel)
+            columns = torch.as_tensor(np.asarray(self.indices.root_qvel), device=qvel.device)
+            qvel[:, columns] = (qvel[:, columns].double() + delta.double()).to(qvel.dtype)
+        self._needs_step1 = True
+        self._synced[:] = False
+        self._host_stale = True
+
     def sync_host(self) -> None:
         """After :meth:`step_device`: copy the device's rows into ``buffer`` and its controls into the host's
         (one transfer of every world), except for worlds with a queued state; flag the worlds that diverged or
@@ -445,7 +495,8 @@ class WarpPhysics:
             for env in envs:
                 for name, rows in self._field_rows.items():
                     rows[env] = getattr(self.models[env], name)
-            by_row = len(envs) <= ROW_UPLOAD_SHARE * self.num_envs
+            # Rows that write_states changed on the device are not in _field_rows: never upload whole arrays then.
+            by_row = self._device_model_rows or len(envs) <= ROW_UPLOAD_SHARE * self.num_envs
             for name, rows in self._field_rows.items():
                 device_rows = getattr(m, name)
                 if by_row:
