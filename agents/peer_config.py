@@ -14,6 +14,8 @@ from dataclasses import dataclass
 from typing import ClassVar, TypeVar
 
 from agents.torchrl.train import TrainConfig
+from agents.torchrl.train_config import check_levels, curriculum_config
+from zerowbc_envs.curriculum.sampler import CurriculumConfig
 
 REFERENCE = TrainConfig()
 MODEL = REFERENCE.model
@@ -43,6 +45,8 @@ class PeerPPOConfig:
     critic_hidden: tuple[int, ...] = MODEL.critic_hidden
     init_std: float = MODEL.init_std
     curriculum: bool = True  # feed the adaptive sampler (False: uniform starts, the w/o A.S. ablation)
+    start_level: int | None = REFERENCE.start_level  # progressive exposure, as TrainConfig's
+    level_iterations: int = REFERENCE.level_iterations
     seed: int = REFERENCE.seed
     device: str = "cpu"
 
@@ -53,6 +57,12 @@ class PeerPPOConfig:
                 raise ValueError(f"{name} must be a whole number >= 1, got {value!r}")
         if not self.actor_hidden or not self.critic_hidden or min(*self.actor_hidden, *self.critic_hidden) < 1:
             raise ValueError("actor_hidden and critic_hidden must list positive layer sizes")
+        check_levels(self.start_level, self.level_iterations)
+
+    def curriculum_config(self) -> CurriculumConfig:
+        """The curriculum the trainer's hook feeds (``TrainConfig``'s, from ``start_level`` and
+        ``level_iterations``)."""
+        return curriculum_config(self.start_level, self.level_iterations)
 
 
 def parse_peer_args(defaults: Config, prog: str, description: str, budget: str,
@@ -66,6 +76,10 @@ def parse_peer_args(defaults: Config, prog: str, description: str, budget: str,
     parser.add_argument("--out", dest="out_dir", default=defaults.out_dir)
     parser.add_argument("--seed", type=int, default=defaults.seed)
     parser.add_argument("--no-curriculum", dest="curriculum", action="store_false", default=defaults.curriculum)
+    parser.add_argument("--start-level", type=int, default=defaults.start_level, metavar="RATING",
+                        help="progressive exposure starts with the clips rated up to RATING unlocked")
+    parser.add_argument("--level-iterations", type=int, default=defaults.level_iterations, metavar="N",
+                        help="unlock the next level after N iterations whatever the metrics (0: thresholds only)")
     parser.add_argument("--device", default=defaults.device)
     values = vars(parser.parse_args(argv))
     try:

@@ -80,7 +80,7 @@ def make_runner(config: RslRlConfig, env_config: TrackingEnvConfig | None = None
                 **env_kwargs: Any) -> OnPolicyRunner:
     """The env (training preset unless ``env_config``), its curriculum hook and rsl_rl's runner."""
     torch.manual_seed(config.seed)
-    curriculum = CurriculumHook(every=config.steps_per_env) if config.curriculum else None
+    curriculum = CurriculumHook(every=config.steps_per_env, config=config.curriculum_config()) if config.curriculum else None
     if env_config is not None:
         env_kwargs["config"] = env_config
     env = RslRlVecEnv.make(config.num_envs, TRAINING_ENV_ID, config.device, curriculum, config.seed, **env_kwargs)

@@ -119,7 +119,7 @@ def make_agent(config: SkrlConfig, env: SkrlVecEnv) -> PPO:
 
 def make_env(config: SkrlConfig, env_config: TrackingEnvConfig | None = None, **env_kwargs: Any) -> SkrlVecEnv:
     """The env (training preset unless ``env_config``) with its curriculum hook."""
-    curriculum = CurriculumHook(every=config.steps_per_env) if config.curriculum else None
+    curriculum = CurriculumHook(every=config.steps_per_env, config=config.curriculum_config()) if config.curriculum else None
     if env_config is not None:
         env_kwargs["config"] = env_config
     return SkrlVecEnv.make(config.num_envs, TRAINING_ENV_ID, config.device, curriculum, config.seed, **env_kwargs)

@@ -38,10 +38,10 @@ from agents.torchrl.train_config import (  # noqa: F401  (re-exported: the train
     SITTING_FIELDS,
     TrainConfig,
     config_changes,
+    curriculum_config,
     saved_setting,
 )
-from zerowbc_envs.curriculum.progressive import ProgressiveConfig
-from zerowbc_envs.curriculum.sampler import CurriculumConfig, CurriculumSampler
+from zerowbc_envs.curriculum.sampler import CurriculumSampler
 from zerowbc_envs.utils.atomic import atomic_write_text
 from zerowbc_envs.utils.run_dir import DeferredInterrupt
 
@@ -155,9 +155,7 @@ class Trainer:
         self.learning_rate = config.learning_rate
         # How collection picks actions: sampled (training); DETERMINISTIC takes the mean (tests compare runs).
         self.exploration = ExplorationType.RANDOM
-        progressive = ProgressiveConfig(start_level=config.start_level,
-                                        max_iterations_per_level=config.level_iterations or None)
-        curriculum = CurriculumConfig(progressive=progressive, **({"adaptive": None} if config.variant == "wo_as" else {}))
+        curriculum = curriculum_config(config.start_level, config.level_iterations, adaptive=config.variant != "wo_as")
         self.sampler = CurriculumSampler.from_clips(self.native.core.clips, curriculum)
         self.iteration = 0
         self.history: list[dict] = []

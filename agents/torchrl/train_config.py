@@ -11,6 +11,7 @@ import torch
 
 from agents.torchrl.models import ModelConfig
 from zerowbc_envs.curriculum.progressive import MAX_RATING, MIN_RATING, ProgressiveConfig
+from zerowbc_envs.curriculum.sampler import CurriculumConfig
 from zerowbc_envs.tasks.tracking.config import (
     MAX_RESET_NOISE_SCALE,
     VARIANTS,
@@ -22,6 +23,22 @@ from zerowbc_envs.tasks.tracking.config import (
 # default: rewards were not clipped before ``clip_negative_rewards`` (commit 89622ef) was added.
 PRE_FIELD_VALUES: dict[str, object] = {"clip_negative_rewards": False}
 _TRAINING_ENV = TrackingEnvConfig.for_training()
+
+
+def check_levels(start_level: int | None, level_iterations: int) -> None:
+    """The progressive-exposure settings a trainer's config takes (``start_level``, ``level_iterations``)."""
+    if start_level is not None and (isinstance(start_level, bool) or not isinstance(start_level, int)
+                                    or not MIN_RATING <= start_level <= MAX_RATING):
+        raise ValueError(f"start_level must be a rating {MIN_RATING}-{MAX_RATING}, got {start_level!r}")
+    if isinstance(level_iterations, bool) or not isinstance(level_iterations, int) or level_iterations < 0:
+        raise ValueError(f"level_iterations must be a whole number >= 0, got {level_iterations!r}")
+
+
+def curriculum_config(start_level: int | None, level_iterations: int, adaptive: bool = True) -> CurriculumConfig:
+    """The curriculum a trainer feeds: progressive exposure from ``start_level``, the next level after
+    ``level_iterations`` iterations (0: by the thresholds only), adaptive sampling unless ``adaptive`` is False."""
+    progressive = ProgressiveConfig(start_level=start_level, max_iterations_per_level=level_iterations or None)
+    return CurriculumConfig(progressive=progressive, **({} if adaptive else {"adaptive": None}))
 
 
 def saved_setting(saved: dict, name: str):
@@ -129,12 +146,7 @@ class TrainConfig:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
         if not (0 < self.gamma <= 1 and 0 <= self.lam <= 1):
             raise ValueError(f"gamma must be in (0, 1] and lam in [0, 1], got {self.gamma}, {self.lam}")
-        if self.start_level is not None and (isinstance(self.start_level, bool) or not isinstance(self.start_level, int)
-                                             or not MIN_RATING <= self.start_level <= MAX_RATING):
-            raise ValueError(f"start_level must be a rating {MIN_RATING}-{MAX_RATING}, got {self.start_level!r}")
-        if isinstance(self.level_iterations, bool) or not isinstance(self.level_iterations, int) \
-                or self.level_iterations < 0:
-            raise ValueError(f"level_iterations must be a whole number >= 0, got {self.level_iterations!r}")
+        check_levels(self.start_level, self.level_iterations)
         if not 0 <= self.reset_noise_scale <= MAX_RESET_NOISE_SCALE:
             raise ValueError(f"reset_noise_scale must be in [0, {MAX_RESET_NOISE_SCALE}], got {self.reset_noise_scale}")
         low, high = self.lr_bounds

@@ -104,3 +104,32 @@ def test_config_validates_sizes():
         dataclasses.replace(RslRlConfig(), iterations=0)
     with pytest.raises(ValueError, match="layer sizes"):
         RslRlConfig(actor_hidden=())
+
+
+def test_the_peer_trainers_take_the_curriculum_schedule(tmp_path):
+    from agents.peer_config import parse_peer_args
+    from agents.rsl_rl.train import make_runner
+    from agents.skrl.train import SkrlConfig
+    from agents.skrl.train import make_env as make_skrl_env
+
+    config = parse_peer_args(RslRlConfig(), "rsl_rl", "", "iterations",
+                             ["--start-level", "2", "--level-iterations", "1", "--num-envs", "2", "--steps-per-env", "8"])
+    assert (config.start_level, config.level_iterations) == (2, 1)
+    config = dataclasses.replace(config, minibatches=2, actor_hidden=(16,), critic_hidden=(16,), iterations=1,
+                                 out_dir=str(tmp_path))
+    # The built-in clips are rated 1, 2 and 3: level 2 unlocked at the start, level 3 after one iteration.
+    runner = make_runner(config, SHORT)  # the default motions: the built-in clips
+    progressive = runner.env.curriculum.sampler.progressive
+    assert progressive.unlocked_level == 2
+    runner.learn(1)
+    assert progressive.unlocked_level == 3
+    runner.env.close()
+    skrl = SkrlConfig(num_envs=2, steps_per_env=8, start_level=3)
+    env = make_skrl_env(skrl, SHORT)
+    env.reset()
+    assert env.curriculum.sampler.progressive.unlocked_level == 3
+    env.close()
+    with pytest.raises(ValueError, match="start_level"):
+        RslRlConfig(start_level=0)
+    with pytest.raises(ValueError, match="level_iterations"):
+        SkrlConfig(level_iterations=-1)
