@@ -85,20 +85,23 @@ def test_device_starts_follow_the_curriculums_weights():
     env = G1InteractiveTrackingVectorEnv(2, _config(), autoreset_mode=AutoresetMode.DISABLED)
     env.reset_device(seed=1, resets="device")
     core, draws = env.core, env.device_tracking.resets
-    weights = np.zeros((core.bank.num_clips, 4))
-    weights[0, 1], weights[1, 0], weights[1, 3] = 1.0, 2.0, 1.0
+    n_bins = 6  # i / 6 is inexact in float32: the bin edges must be computed in float64, as on the host
+    weights = np.zeros((core.bank.num_clips, n_bins))
+    weights[0, 1], weights[1, 0], weights[1, 5], weights[2, 5] = 1.0, 2.0, 1.0, 1.0
     core.set_sampling_weights(weights)
-    count = 4000
+    count = 5000
     clip, start_bin, frame = (t.numpy() for t in draws.sample_starts(count))
-    assert set(zip(clip.tolist(), start_bin.tolist())) == {(0, 1), (1, 0), (1, 3)}
-    for (c, b), share in (((0, 1), 0.25), ((1, 0), 0.5), ((1, 3), 0.25)):
+    assert set(zip(clip.tolist(), start_bin.tolist())) == {(0, 1), (1, 0), (1, 5), (2, 5)}
+    for (c, b), share in (((0, 1), 0.2), ((1, 0), 0.4), ((1, 5), 0.2), ((2, 5), 0.2)):
         drawn = np.mean((clip == c) & (start_bin == b))
         assert abs(drawn - share) < 5 * np.sqrt(share * (1 - share) / count)
-    # Frames within their bin, as the host's sample_start bounds them.
+    # Frames within their bin, as the host's sample_start bounds them, and every frame of a bin drawn.
     last = np.maximum(core.bank.lengths[clip] - 1 - core.config.min_remaining_frames, 0)
-    lo = np.floor(start_bin / 4 * (last + 1))
-    hi = np.maximum(np.floor((start_bin + 1) / 4 * (last + 1)), lo + 1)
+    lo = np.floor(start_bin / n_bins * (last + 1))
+    hi = np.maximum(np.floor((start_bin + 1) / n_bins * (last + 1)), lo + 1)
     assert ((frame >= lo) & (frame < hi)).all()
+    first = (clip == 1) & (start_bin == 0)
+    assert set(frame[first].tolist()) == set(range(int(lo[first][0]), int(hi[first][0])))
     # Resets read the new weights.
     env.reset_device(seed=2)
     env.device_tracking.pull()
@@ -186,3 +189,30 @@ def test_device_reset_episodes_and_seeding():
     with pytest.raises(ValueError, match="use reset"):
         env.device_tracking.push(np.arange(n))
     env.close()
+
+
+def test_device_resets_keep_the_host_views_and_host_state_they_replace():
+    import warp as wp
+
+    from zerowbc_envs.tasks.tracking.device_step import DeviceTracking
+
+    n = 2
+    core = TrackingCore(_config(device_draws=4), n)
+    core.reset_envs(np.arange(n), [np.random.default_rng(i) for i in range(n)])  # randomized on the host
+    host_countdown = core.push_countdown.copy()
+    assert (host_countdown > 0).all()
+    stepper = DeviceTracking(core, resets="device")
+    assert stepper.resets.push_countdown.tolist() == host_countdown.tolist()  # mirrored, not reset to -1
+    stepper.reset(np.array([0]))
+    physics = core.physics
+    physics.sync_host()
+    # The host view is the reset world right away, not the world before it.
+    np.testing.assert_allclose(physics.buffer, physics.device_state().double().numpy(), atol=1e-6)
+    friction = float(wp.to_torch(physics.warp_model.geom_friction)[0, 0, 0])
+    assert friction == pytest.approx(float(stepper.params[0, 0]), abs=1e-6)
+    # A host edit of that world afterwards does not bring back its old host-randomized model.
+    physics.refresh(0)
+    physics.device_state()
+    assert float(wp.to_torch(physics.warp_model.geom_friction)[0, 0, 0]) == pytest.approx(friction, abs=1e-6)
+    stepper.pull()
+    assert core.push_countdown[1] == host_countdown[1]

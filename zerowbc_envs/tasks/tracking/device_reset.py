@@ -63,11 +63,10 @@ class DeviceResets:
         self.noise_scale = torch.as_tensor(core._reset_noise_scale, dtype=torch.float64, **on)
         self.actuators = torch.as_tensor(np.asarray(core.indices.actuators), **on)
         self.default_joint_pos = torch.as_tensor(core.default_joint_pos, dtype=torch.float64, **on)
-        n = core.num_envs
         self.clip = torch.as_tensor(core.clip, dtype=torch.int64, **on).clone()
         self.start_bin = torch.as_tensor(core.start_bin, dtype=torch.int64, **on).clone()
         self.start_frame = torch.as_tensor(core.start_frame, dtype=torch.int64, **on).clone()
-        self.push_countdown = torch.full((n,), -1, dtype=torch.int64, **on)
+        self.push_countdown = torch.as_tensor(core.push_countdown, dtype=torch.int64, **on).clone()
         self._cdf_of = None  # the host array the device CDF was made from
         self._one = torch_version(reference_state)
         self._sets_seed = None
@@ -98,9 +97,9 @@ class DeviceResets:
         flat = torch.searchsorted(self._cdf, self._uniform(count), right=True).clamp(max=self._cdf.numel() - 1)
         clip, start_bin = flat // n_bins, flat % n_bins
         last_start = (self.lengths[clip] - 1 - core.config.min_remaining_frames).clamp(min=0)
-        span = (last_start + 1).to(torch.float64)
-        lo = torch.floor(start_bin / n_bins * span).to(torch.int64)
-        hi = torch.maximum(torch.floor((start_bin + 1) / n_bins * span).to(torch.int64), lo + 1)
+        span, edge = (last_start + 1).to(torch.float64), start_bin.to(torch.float64)  # float64, as the host's
+        lo = torch.floor(edge / n_bins * span).to(torch.int64)
+        hi = torch.maximum(torch.floor((edge + 1) / n_bins * span).to(torch.int64), lo + 1)
         frame = lo + torch.floor(self._uniform(count) * (hi - lo)).to(torch.int64)
         return clip, start_bin, torch.minimum(frame, hi - 1)
 

@@ -372,7 +372,8 @@ class WarpPhysics:
         ``qpos`` (R, nq), ``qvel`` (R, nv), ``ctrl`` (R, nu) tensors there, and optionally new per-world model
         rows (``fields``: name -> (R, ...) tensor, names of PER_WORLD_FIELDS). Their other state is reset as
         ``mjw.reset_data`` resets it and their sensors are ``mjw.forward``'s; the other worlds are unchanged.
-        The host's ``models`` of those worlds no longer describe them."""
+        With ``fields``, the host's ``models`` of those worlds become the base model again and no longer
+        describe them (a host model queued before is dropped, so that it cannot overwrite these rows)."""
         import torch
 
         host_ids = env_ids.cpu().numpy()
@@ -384,6 +385,10 @@ class WarpPhysics:
                     raise ValueError(f"{name!r} is not a per-world model field ({', '.join(PER_WORLD_FIELDS)})")
                 wp.to_torch(getattr(m, name))[env_ids] = rows.to(torch.float32)
                 self._device_model_rows = True
+            if fields:
+                for env in host_ids.tolist():
+                    self.models[env] = self.base_model
+                    self._models_to_push.discard(env)
             mask = torch.zeros(self.num_envs, dtype=torch.bool, device=env_ids.device)
             mask[env_ids] = True
             mjw.reset_data(m, d, reset=wp.from_torch(mask))
@@ -394,8 +399,9 @@ class WarpPhysics:
             kept = sensors.clone()
             mjw.forward(m, d)
             sensors.copy_(torch.where(mask[:, None], sensors, kept))
-            self._needs_step1 = False
-            self._rows_current = False
+            # forward need not leave everything step1 does (the factored mass matrix): step1 before the step.
+            self._needs_step1 = True
+            self._pack()  # device_state and sync_host read the new rows
         self.unstable[host_ids] = False
         self._flags_valid[host_ids] = False
         self._time[host_ids] = 0.0
