@@ -8,8 +8,9 @@ keep their observation exactly). Episode summaries and reward terms are read fro
 With ``TrackingEnvConfig(backend="warp")`` it steps on the warp device by default (``device_step``:
 the native env's ``step_device`` / ``reset_device``, tensors kept where the worlds are; a ``device``
 other than theirs is refused), and resets there too (``resets="device"``; "host" draws them from the
-sub-environments' streams, as the host env does, and copies them over). Otherwise, and with ``device_step=False``, the observation and reward
-kernel runs on the host, so each step moves the action to the host and the observation to ``device``.
+sub-environments' streams, as the host env does, and copies them over). Otherwise, and with
+``device_step=False``, the observation and reward kernel runs on the host, so each step moves the
+action to the host and the observation to ``device``.
 """
 
 from __future__ import annotations
