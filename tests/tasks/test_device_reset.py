@@ -216,3 +216,30 @@ def test_device_resets_keep_the_host_views_and_host_state_they_replace():
     assert float(wp.to_torch(physics.warp_model.geom_friction)[0, 0, 0]) == pytest.approx(friction, abs=1e-6)
     stepper.pull()
     assert core.push_countdown[1] == host_countdown[1]
+
+
+def test_device_reset_noise_spans_the_configured_ranges():
+    from zerowbc_envs.tasks.tracking.device_step import DeviceTracking
+
+    n, start = 256, (1, 30)
+    config = _config()
+    core = TrackingCore(config, n)
+    stepper = DeviceTracking(core, dtype=torch.float64, resets="device")
+    qpos, qvel = stepper.resets._reference_states(torch.full((n,), start[0]), torch.full((n,), start[1]))
+    exact = TrackingCore(_config(noise_scale=0.0), 1)
+    exact.reset_envs(np.arange(1), [np.random.default_rng(0)], start=start)
+    ref_qpos, ref_qvel = exact.physics.datas[0].qpos, exact.physics.datas[0].qvel
+    idx, noise = core.indices, config.reset_noise
+    # Root position and linear velocity: uniform within their own half-ranges, per axis.
+    for got, ref, columns, half in ((qpos.numpy(), ref_qpos, idx.root_qpos[:3], noise.root_pos),
+                                    (qvel.numpy(), ref_qvel, idx.root_qvel[:3], noise.root_lin_vel)):
+        offset = np.abs(got[:, columns] - ref[columns])
+        assert (offset <= np.asarray(half) + 1e-9).all() and (offset.max(0) > 0.9 * np.asarray(half)).all()
+    # Joints: within the joint range's half-width (clipped at the soft limits, never beyond it).
+    offset = np.abs(qpos.numpy()[:, idx.joint_qpos] - ref_qpos[idx.joint_qpos])
+    assert (offset <= noise.joint_pos + 1e-9).all() and offset.max() > 0.9 * noise.joint_pos
+    # The orientation stays a unit quaternion within the roll/pitch/yaw noise of the reference's.
+    quat = qpos.numpy()[:, idx.root_qpos[3:]]
+    np.testing.assert_allclose(np.linalg.norm(quat, axis=1), 1.0, atol=1e-9)
+    angle = 2 * np.arccos(np.clip(np.abs(quat @ ref_qpos[idx.root_qpos[3:]]), 0, 1))
+    assert angle.max() <= np.linalg.norm(noise.root_rpy) + 1e-6 and angle.max() > 0.1
