@@ -5,7 +5,8 @@ observation noise, until it ends or the robot fails; optionally several episodes
 perturbed start states (the training reset noise, scaled). Reported per clip and as means: MPJPE,
 MPJAE, MPJVE, MPIPE, MPIVE (the episode means of the env's per-step metrics), success (no
 termination), how the episode ended (``end_reason`` and ``termination_cause``, the fields and
-values of ``zerowbc demo``'s report) and the fraction of the clip completed.
+values of ``zerowbc demo``'s report, and ``end_effector``, the wrist or ankle when
+``end_effector_height`` ended it) and the fraction of the clip completed.
 
 For notebooks: ``evaluate`` takes a :class:`MotionLibrary` or a list of :class:`MotionClip` as well
 as a folder, a motion file or ``"builtin"``, and its result (a dict, written as JSON by ``zerowbc
@@ -60,8 +61,9 @@ class EvaluationResults(dict):
 def to_records(results: dict[str, Any]) -> list[dict[str, Any]]:
     """Per-clip rows of an evaluation (the result of :func:`evaluate` or a loaded evaluation.json):
     ``clip``, the run's policy, motions and seed, then the clip's values (metrics, success, steps,
-    completed, end fields; with several episodes ``terminations`` as one ``;``-joined string of each
-    episode's termination cause, ``none`` for an episode without a failure)."""
+    completed, end fields; with several episodes ``terminations`` and ``end_effectors`` as one ``;``-joined
+    string each, per episode its termination cause and the wrist or ankle that ended it on
+    ``end_effector_height``, ``none`` where there is none)."""
     rows = []
     for name, clip in results["per_clip"].items():
         row: dict[str, Any] = {"clip": name, **{key: results[key] for key in RECORD_CONTEXT}}
@@ -110,9 +112,11 @@ def run_episode(env: G1InteractiveTrackingEnv, policy: Policy, clip: str, seed: 
     # Completion is of what the episode could run: the clip, or the evaluation horizon when it is shorter.
     length = min(env.core.bank.lengths[env.core.bank.names.index(clip)] - 1, env.core.max_episode_steps)
     end_reason, cause = episode_end(terminated, info["termination"])
+    # Which wrist or ankle, when that failure ended it (the term itself reports only the largest error).
+    body = env.core.worst_end_effector(0)[0] if cause and "end_effector_height" in cause else None
     return {**{k: float(episode[k]) for k in METRIC_NAMES}, "success": bool(episode["success"]),
             "steps": int(episode["length"]), "completed": float(episode["length"] / max(length, 1)),
-            "end_reason": end_reason, "termination_cause": cause}
+            "end_reason": end_reason, "termination_cause": cause, "end_effector": body}
 
 
 def training_settings(policy: Policy) -> dict | None:
@@ -175,7 +179,8 @@ def evaluate(policy: Policy, motions: Motions = "builtin", clips: list[str] | No
         else:
             per_clip[name] = {**{k: float(np.mean([r[k] for r in runs])) for k in (*METRIC_NAMES, "completed")},
                               "success": float(np.mean([r["success"] for r in runs])), "episodes": episodes,
-                              "terminations": [r["termination_cause"] for r in runs]}
+                              "terminations": [r["termination_cause"] for r in runs],
+                              "end_effectors": [r["end_effector"] for r in runs]}
     bar.close()
     if renderer is not None:
         renderer.close()

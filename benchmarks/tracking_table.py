@@ -20,6 +20,9 @@ worse over whole clips; over one short horizon that most episodes survive, the r
 ``--by-family`` adds, after each motion set's rows, its task families (clip names without their ``_N``
 index: ``sit_0`` .. ``sit_3`` are ``sit``), one block of rows each, as issue 17's per-family targets ask.
 
+``--endings`` adds a table of how the episodes ended, per motion set (and family) and policy: at the clip's
+end or the time limit, or on which failure; for ``end_effector_height``, on which wrist or ankle.
+
 Below the table, a settings line: the evaluation's episodes and reset noise, and for each policy its
 variant, iteration and whether it was trained with only-positive step rewards (the paper's were not).
 
@@ -104,6 +107,32 @@ def versus(results: dict[str, dict[str, dict]], reference: str) -> str:
     return "\n".join(lines) + "\n"
 
 
+def episode_endings(clip: dict) -> list[str]:
+    """How each episode of one clip's result ended: "up" (no failure), a failure's name, or
+    ``end_effector_height (BODY)``."""
+    if "terminations" in clip:
+        causes = clip["terminations"]
+        bodies = clip.get("end_effectors", [None] * len(causes))  # evaluations saved before the field
+    else:
+        causes, bodies = [clip["termination_cause"]], [clip.get("end_effector")]
+    return [("up" if cause is None else cause.replace("end_effector_height", f"end_effector_height ({body})")
+             if body else cause) for cause, body in zip(causes, bodies)]
+
+
+def endings(results: dict[str, dict[str, dict]]) -> str:
+    """Markdown: per motion set (or family) and policy, how many episodes ended each way."""
+    lines = ["| Data | Method | episodes | how they ended |", "|---|---|---:|---|"]
+    for data, by_policy in results.items():
+        for label, result in by_policy.items():
+            counts: dict[str, int] = {}
+            for clip in result["per_clip"].values():
+                for ending in episode_endings(clip):
+                    counts[ending] = counts.get(ending, 0) + 1
+            ways = ", ".join(f"{way} {n}" for way, n in sorted(counts.items(), key=lambda item: (-item[1], item[0])))
+            lines.append(f"| {data} | {label} | {sum(counts.values())} | {ways} |")
+    return "\n".join(lines) + "\n"
+
+
 def settings(results: dict[str, dict[str, dict]]) -> str:
     """One line: how the policies were evaluated and what each was trained with."""
     first = next(iter(next(iter(results.values())).values()))
@@ -131,6 +160,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--no-progress", action="store_true", help="no progress bars (on stderr)")
     parser.add_argument("--by-family", action="store_true", help="also one block of rows per task family of each set")
     parser.add_argument("--versus", metavar="LABEL", help="also the paired per-clip differences from this policy")
+    parser.add_argument("--endings", action="store_true", help="also how the episodes ended (failure, and which "
+                        "wrist or ankle for end_effector_height)")
     parser.add_argument("--horizon-s", type=float, help="end every episode after this many seconds (default: at the "
                         "clip's end), to compare policies that fall at different times over the same stretch")
     args = parser.parse_args(argv)
@@ -144,7 +175,8 @@ def main(argv: list[str] | None = None) -> int:
                for data in args.motions or ["builtin"]}
     if args.by_family:  # each whole set first, then its families
         results = {**results, **by_family(results)}
-    text = table(results) + "\n" + (versus(results, args.versus) + "\n" if args.versus else "") + settings(results)
+    text = (table(results) + "\n" + (versus(results, args.versus) + "\n" if args.versus else "")
+            + (endings(results) + "\n" if args.endings else "") + settings(results))
     print(text)
     if args.out:
         atomic_write_text(args.out / "tracking_table.md", text)

@@ -78,3 +78,45 @@ def test_versus_gives_the_paired_per_clip_differences_with_their_interval(load_b
         tt.versus(results, "missing")
     with pytest.raises(SystemExit):
         tt.main(["--versus", "nobody", "--policy", "a=b.pt"])
+
+
+def test_endings_name_the_failure_and_the_end_effector(load_benchmark):
+    from agents.evaluate import evaluate
+    from agents.policies import FeedforwardPolicy
+    from zerowbc_envs.tasks.tracking.terminations import END_EFFECTOR_NAMES
+
+    script = load_benchmark("tracking_table")
+    clips = [c for c in builtin_clips() if c.name in ("stand", "walk_slow")]
+    result = evaluate(FeedforwardPolicy(), motions=clips, episodes=2, reset_noise_scale=0.5)
+    walk = result["per_clip"]["walk_slow"]
+    assert walk["success"] == 0.0  # the feedforward falls on the walk (and from perturbed standing starts)
+    for cause, body in zip(walk["terminations"], walk["end_effectors"]):
+        assert (body is not None) == ("end_effector_height" in cause)
+        assert body is None or body in END_EFFECTOR_NAMES
+    text = script.endings({"builtin": {"ff": result}})
+    row = next(line for line in text.splitlines() if "| ff |" in line)
+    counts = [int(part.strip().rsplit(" ", 1)[1]) for part in row.split("|")[4].split(",")]
+    assert row.split("|")[3].strip() == "4" and sum(counts) == 4
+    assert "end_effector_height (" in row
+    single = evaluate(FeedforwardPolicy(), motions=clips)  # one episode per clip: the body is in its row
+    for clip in single["per_clip"].values():
+        assert (clip["end_effector"] is not None) == ("end_effector_height" in (clip["termination_cause"] or ""))
+    assert sum(int(p.strip().rsplit(" ", 1)[1]) for p in
+               next(line for line in script.endings({"b": {"ff": single}}).splitlines() if "| ff |" in line)
+               .split("|")[4].split(",")) == 2
+
+
+def test_the_worst_end_effector_is_the_one_past_the_threshold():
+    from zerowbc_envs.tasks.tracking import terminations
+    from zerowbc_envs.tasks.tracking.reference import REF_COLUMNS
+
+    body_pos = np.zeros((len(terminations.TRACKED_BODIES), 3))
+    ref = np.zeros(REF_COLUMNS["body_pos_w"].stop + 8)
+    ankle = terminations.END_EFFECTORS[terminations.END_EFFECTOR_NAMES.index("left_ankle_roll_link")]
+    wrist = terminations.END_EFFECTORS[terminations.END_EFFECTOR_NAMES.index("right_wrist_yaw_link")]
+    body_pos[ankle, 2], body_pos[wrist, 2] = 0.30, -0.10
+    body_pos[ankle, 0] = 5.0  # horizontal errors do not count
+    assert terminations.worst_end_effector(body_pos, ref) == ("left_ankle_roll_link", pytest.approx(0.30))
+    start = REF_COLUMNS["body_pos_w"].start
+    ref[start + 3 * ankle + 2] = 0.28  # the reference's ankle is up there too: now the wrist is worst
+    assert terminations.worst_end_effector(body_pos, ref) == ("right_wrist_yaw_link", pytest.approx(0.10))

@@ -453,6 +453,13 @@ class TrackingCore:
         return np.clip((q_ref - self.default_joint_pos) / self.action_scale, -self.action_bound, self.action_bound)
 
     # ------------------------------------------------------------------ episode summaries
+    def worst_end_effector(self, env: int) -> tuple[str, float]:
+        """The end effector farthest off its reference height in environment ``env``'s present state, with its
+        error [m], as the ``end_effector_height`` failure reads them (which body ended an episode on it)."""
+        body_pos = self.physics.buffer[env][self.state_index.body_pos]
+        ref = self.bank.table[min(self.row_start[env] + self.frame[env], self.last_row[env])]
+        return term_terms.worst_end_effector(body_pos, ref)
+
     def episode_summary(self, env: int, success: bool) -> dict[str, float | int | bool]:
         means = self.episode_metrics.means()
         summary: dict[str, float | int | bool] = {

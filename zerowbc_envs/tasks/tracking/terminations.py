@@ -42,8 +42,8 @@ def episode_end(terminated: bool, flags: Mapping[str, bool]) -> tuple[str, str |
 
 
 ANCHOR = TRACKED_BODIES.index("pelvis")
-END_EFFECTORS = np.array([TRACKED_BODIES.index(name) for name in (
-    "left_wrist_yaw_link", "right_wrist_yaw_link", "left_ankle_roll_link", "right_ankle_roll_link")])
+END_EFFECTOR_NAMES = ("left_wrist_yaw_link", "right_wrist_yaw_link", "left_ankle_roll_link", "right_ankle_roll_link")
+END_EFFECTORS = np.array([TRACKED_BODIES.index(name) for name in END_EFFECTOR_NAMES])
 _R_BP = REF_COLUMNS["body_pos_w"].start
 _R_BQ = REF_COLUMNS["body_quat_w"].start
 
@@ -60,13 +60,29 @@ def anchor_orientation(x: TermInputs) -> float:
     return abs(jr.gravity_z_in_body(x.body_quat[ANCHOR]) - jr.gravity_z_in_body(x.ref[_R_BQ + 4 * ANCHOR:]))
 
 
+@jr.jit
+def end_effector_error(body_pos, ref, k):
+    """|z error| [m] of end effector ``k`` (END_EFFECTOR_NAMES order): tracked bodies' world positions
+    ``body_pos`` (14, 3) against the reference row ``ref``."""
+    n = END_EFFECTORS[k]
+    return abs(body_pos[n, 2] - ref[_R_BP + 3 * n + 2])
+
+
 @failure_term
 def end_effector_height(x: TermInputs) -> float:
     """Largest |z error| over the wrists and ankles [m]."""
     worst = 0.0
-    for n in END_EFFECTORS:
-        worst = max(worst, abs(x.body_pos[n, 2] - x.ref[_R_BP + 3 * n + 2]))
+    for k in range(END_EFFECTORS.shape[0]):
+        worst = max(worst, end_effector_error(x.body_pos, x.ref, k))
     return worst
+
+
+def worst_end_effector(body_pos: np.ndarray, ref: np.ndarray) -> tuple[str, float]:
+    """Which end effector ``end_effector_height`` reads as the worst, and its error [m]: which body ended an
+    episode on that failure (an evaluation's diagnosis; the term itself returns only the largest error)."""
+    errors = [float(end_effector_error(body_pos, ref, k)) for k in range(len(END_EFFECTOR_NAMES))]
+    k = int(np.argmax(errors))
+    return END_EFFECTOR_NAMES[k], errors[k]
 
 
 # Everything below is derived from the declarations above.
