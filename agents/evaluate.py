@@ -17,9 +17,10 @@ loaded ``evaluation.json``.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -30,9 +31,9 @@ from agents.viz import EpisodeRenderer
 from zerowbc_envs.metrics import METRIC_NAMES
 from zerowbc_envs.motion.clip import MotionClip
 from zerowbc_envs.motion.library import MotionLibrary
-from zerowbc_envs.tasks.tracking.config import ResetNoiseConfig, TrackingEnvConfig, ablation
+from zerowbc_envs.tasks.tracking.config import ResetNoiseConfig, TerminationConfig, TrackingEnvConfig, ablation
 from zerowbc_envs.tasks.tracking.env import G1InteractiveTrackingEnv
-from zerowbc_envs.tasks.tracking.terminations import episode_end
+from zerowbc_envs.tasks.tracking.terminations import KERNEL_FAILURE_NAMES, episode_end
 from zerowbc_envs.utils.atomic import atomic_path, atomic_write_text
 
 Motions = str | Path | MotionLibrary | Sequence[MotionClip]
@@ -86,10 +87,20 @@ def motion_source(motions: Motions) -> tuple[str, list[MotionClip] | None]:
 
 
 def evaluation_config(policy: Policy, motions: str = "builtin", render_size=(360, 480),
-                      reset_noise_scale: float = 0.0, horizon_s: float | None = None) -> TrackingEnvConfig:
+                      reset_noise_scale: float = 0.0, horizon_s: float | None = None,
+                      thresholds: Mapping[str, float] | None = None) -> TrackingEnvConfig:
+    """The env an evaluation runs: the policy's variant, no randomization; ``thresholds`` replace failure
+    thresholds of ``TerminationConfig`` by name (a diagnosis, e.g. how episodes end without one failure)."""
     variant = policy.variant if isinstance(policy, CheckpointPolicy) else "ours"
+    terminations = TerminationConfig()
+    if thresholds:
+        unknown = sorted(set(thresholds) - set(KERNEL_FAILURE_NAMES))
+        if unknown:
+            raise ValueError(f"no failure thresholds named {unknown}; the failures are {list(KERNEL_FAILURE_NAMES)}")
+        terminations = dataclasses.replace(terminations, **thresholds)
     base = TrackingEnvConfig(motions=motions, reset_noise=ResetNoiseConfig(scale=reset_noise_scale),
-                             episode_length_s=600.0 if horizon_s is None else horizon_s, render_size=render_size)
+                             episode_length_s=600.0 if horizon_s is None else horizon_s, render_size=render_size,
+                             terminations=terminations)
     return ablation(variant, base)
 
 
@@ -129,7 +140,8 @@ def training_settings(policy: Policy) -> dict | None:
 
 def evaluate(policy: Policy, motions: Motions = "builtin", clips: list[str] | None = None, seed: int = 0,
              video_dir: str | Path | None = None, episodes: int = 1, reset_noise_scale: float = 0.0,
-             progress: bool = False, desc: str | None = None, horizon_s: float | None = None) -> EvaluationResults:
+             progress: bool = False, desc: str | None = None, horizon_s: float | None = None,
+             thresholds: Mapping[str, float] | None = None) -> EvaluationResults:
     """Run ``policy`` over the clips; returns {"per_clip": {...}, "mean": {...}, ...} with ``.records``.
 
     ``motions``: ``"builtin"``, a motion file or folder, a :class:`MotionLibrary` or a list of
@@ -143,7 +155,8 @@ def evaluate(policy: Policy, motions: Motions = "builtin", clips: list[str] | No
 
     ``horizon_s`` ends every episode after that many seconds (default: at the clip's end), so that
     policies that fall at different times are compared over the same stretch of each clip; ``completed``
-    is then the share of that stretch.
+    is then the share of that stretch. ``thresholds``: failure thresholds replaced by name (see
+    :func:`evaluation_config`), recorded in the results.
     """
     from tqdm import tqdm
 
@@ -155,7 +168,7 @@ def evaluate(policy: Policy, motions: Motions = "builtin", clips: list[str] | No
         raise ValueError(f"horizon_s must be a positive number of seconds, got {horizon_s}")
     label, given = motion_source(motions)
     config = evaluation_config(policy, label if given is None else "builtin", reset_noise_scale=reset_noise_scale,
-                               horizon_s=horizon_s)
+                               horizon_s=horizon_s, thresholds=thresholds)
     env = G1InteractiveTrackingEnv(config, motions=given)
     renderer = EpisodeRenderer(env) if video_dir else None
     names = clips or list(env.clip_names)
@@ -190,7 +203,7 @@ def evaluate(policy: Policy, motions: Motions = "builtin", clips: list[str] | No
     mean["completed"] = float(np.mean([c["completed"] for c in per_clip.values()]))
     return EvaluationResults(policy=policy.name, training=training_settings(policy), motions=label, seed=seed,
                              episodes=episodes, reset_noise_scale=reset_noise_scale, horizon_s=horizon_s,
-                             per_clip=per_clip, mean=mean)
+                             thresholds=dict(thresholds or {}), per_clip=per_clip, mean=mean)
 
 
 def write_video(path: Path, frames: list[np.ndarray], fps: int) -> None:

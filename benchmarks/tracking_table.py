@@ -20,6 +20,10 @@ worse over whole clips; over one short horizon that most episodes survive, the r
 ``--by-family`` adds, after each motion set's rows, its task families (clip names without their ``_N``
 index: ``sit_0`` .. ``sit_3`` are ``sit``), one block of rows each, as issue 17's per-family targets ask.
 
+``--failure-threshold NAME=VALUE`` replaces a failure's threshold for the evaluation (a diagnosis, said in
+the settings line): with ``end_effector_height=100`` an episode that a wrist would have ended runs on
+until the pelvis fails or the clip ends.
+
 ``--endings`` adds a table of how the episodes ended, per motion set (and family) and policy: at the clip's
 end or the time limit, or on which failure; for ``end_effector_height``, on which wrist or ankle.
 
@@ -43,6 +47,7 @@ from agents.evaluate import evaluate
 from agents.policies import FeedforwardPolicy, load_policy
 from zerowbc_envs.cli import parse_labelled
 from zerowbc_envs.metrics import METRIC_NAMES
+from zerowbc_envs.tasks.tracking.config import TerminationConfig
 from zerowbc_envs.utils.atomic import atomic_write_text
 
 BASELINE = "reference feedforward"
@@ -139,7 +144,8 @@ def settings(results: dict[str, dict[str, dict]]) -> str:
     episodes = first.get("episodes", 1)
     parts = [f"Settings: {episodes} episode{'s' if episodes > 1 else ''} per clip, reset noise "
              f"x{first.get('reset_noise_scale', 0.0):g}, seed {first['seed']}"
-             + (f", the first {first['horizon_s']:g} s of each clip" if first.get("horizon_s") else "")]
+             + (f", the first {first['horizon_s']:g} s of each clip" if first.get("horizon_s") else "")
+             + "".join(f", {name} threshold {value:g}" for name, value in (first.get("thresholds") or {}).items())]
     for label, result in next(iter(results.values())).items():
         trained = result.get("training")
         if trained:
@@ -160,6 +166,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--no-progress", action="store_true", help="no progress bars (on stderr)")
     parser.add_argument("--by-family", action="store_true", help="also one block of rows per task family of each set")
     parser.add_argument("--versus", metavar="LABEL", help="also the paired per-clip differences from this policy")
+    parser.add_argument("--failure-threshold", action="append", type=parse_labelled, default=[],
+                        metavar="NAME=METERS", help="replace a failure's threshold for this evaluation (a diagnosis: "
+                        "e.g. end_effector_height=100 shows how episodes end without that failure)")
     parser.add_argument("--endings", action="store_true", help="also how the episodes ended (failure, and which "
                         "wrist or ankle for end_effector_height)")
     parser.add_argument("--horizon-s", type=float, help="end every episode after this many seconds (default: at the "
@@ -167,10 +176,15 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     if args.versus is not None and args.versus not in (BASELINE, *(label for label, _ in args.policy)):
         parser.error(f"--versus {args.versus!r} is not a --policy label (or {BASELINE!r})")
+    try:
+        thresholds = {name: float(value) for name, value in args.failure_threshold}
+        TerminationConfig(**thresholds)
+    except (TypeError, ValueError) as error:
+        parser.error(f"--failure-threshold: {error}")
     policies = {BASELINE: FeedforwardPolicy(), **{label: load_policy(path) for label, path in args.policy}}
     results = {data: {label: evaluate(policy, motions=data, clips=args.clip, episodes=args.episodes,
                                       reset_noise_scale=args.reset_noise_scale, progress=not args.no_progress,
-                                      desc=f"{data}: {label}", horizon_s=args.horizon_s)
+                                      desc=f"{data}: {label}", horizon_s=args.horizon_s, thresholds=thresholds)
                       for label, policy in policies.items()}
                for data in args.motions or ["builtin"]}
     if args.by_family:  # each whole set first, then its families

@@ -57,8 +57,9 @@ def test_json_and_markdown_keep_their_format(results, tmp_path):
     loaded = json.loads(json_path.read_text())
     assert loaded == dict(results)
     assert list(loaded) == ["policy", "training", "motions", "seed", "episodes", "reset_noise_scale", "horizon_s",
-                            "per_clip", "mean"]
+                            "thresholds", "per_clip", "mean"]
     assert loaded["horizon_s"] is None  # whole clips unless a horizon is asked for
+    assert loaded["thresholds"] == {}  # the configured failure thresholds unless a diagnosis replaces one
     assert to_records(loaded) == results.records  # a saved evaluation.json gives the same rows
     assert md_path.read_text() == to_markdown(results) and "| turn |" in md_path.read_text()
 

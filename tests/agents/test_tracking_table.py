@@ -120,3 +120,20 @@ def test_the_worst_end_effector_is_the_one_past_the_threshold():
     start = REF_COLUMNS["body_pos_w"].start
     ref[start + 3 * ankle + 2] = 0.28  # the reference's ankle is up there too: now the wrist is worst
     assert terminations.worst_end_effector(body_pos, ref) == ("right_wrist_yaw_link", pytest.approx(0.10))
+
+
+def test_a_failure_threshold_can_be_replaced_for_a_diagnosis(tmp_path, load_benchmark):
+    script = load_benchmark("tracking_table")
+    out = tmp_path / "out"
+    assert script.main(["--motions", "builtin", "--clip", "walk_slow", "--clip", "arm_raise", "--no-progress",
+                        "--failure-threshold", "end_effector_height=100", "--endings", "--out", str(out)]) == 0
+    results = json.loads((out / "tracking_table.json").read_text())["builtin"][script.BASELINE]
+    assert results["thresholds"] == {"end_effector_height": 100.0}
+    causes = [clip["termination_cause"] for clip in results["per_clip"].values()]
+    assert all(cause is None or "end_effector_height" not in cause for cause in causes)
+    assert any(cause and "anchor" in cause for cause in causes)  # the feedforward still falls, on the pelvis
+    assert "end_effector_height threshold 100" in (out / "tracking_table.md").read_text()
+    for bad in ("bogus=1", "end_effector_height=-1", "end_effector_height=x"):
+        with pytest.raises(SystemExit) as exit_info:
+            script.main(["--motions", "builtin", "--failure-threshold", bad])
+        assert exit_info.value.code == 2
