@@ -4,7 +4,7 @@
 device: the curriculum's draw of clip, start bin and start frame (from the core's sampling weights,
 re-read when they change), the reset noise, the reference state (:func:`reset.reference_state`, the host
 reset's own source, mapped over the rows with ``torch.vmap``), the counters, the domain randomization
-and the pushes' countdowns and kicks. Nothing but the reset rows' indices crosses to the host.
+and the pushes' countdowns and kicks. Only the reset rows' indices cross, from the host to the device.
 
 The draws come from a torch generator, not from the sub-environments' NumPy streams: the same
 distributions as the host's resets, other streams. One difference in distribution: a randomized
@@ -67,6 +67,8 @@ class DeviceResets:
         self.start_bin = torch.as_tensor(core.start_bin, dtype=torch.int64, **on).clone()
         self.start_frame = torch.as_tensor(core.start_frame, dtype=torch.int64, **on).clone()
         self.push_countdown = torch.as_tensor(core.push_countdown, dtype=torch.int64, **on).clone()
+        dr_cfg = core.config.domain_randomization
+        self.push_scale = torch.as_tensor(np.concatenate((dr_cfg.push_lin_vel, dr_cfg.push_ang_vel)), **on)
         self._cdf_of = None  # the host array the device CDF was made from
         self._one = torch_version(reference_state)
         self._sets_seed = None
@@ -125,12 +127,14 @@ class DeviceResets:
                                    torch.zeros(count, core.model.nq, **zeros), torch.zeros(count, core.model.nv, **zeros))
 
     # ------------------------------------------------------------------ reset and pushes
-    def reset(self, env_ids: torch.Tensor, start: tuple[int, int] | None = None) -> None:
-        """Reset the environments ``env_ids`` ((R,) int64 on the device): new starts (``start`` = (clip, frame)
-        forces one), reference states, counters, physics parameters and push countdowns."""
-        if not len(env_ids):
+    def reset(self, host_ids: np.ndarray, start: tuple[int, int] | None = None) -> None:
+        """Reset the environments ``host_ids`` ((R,) indices): new starts (``start`` = (clip, frame) forces one),
+        reference states, counters, physics parameters and push countdowns."""
+        host_ids = np.asarray(host_ids, dtype=np.int64)
+        if not len(host_ids):
             return
-        dev, core, count = self.tracking, self.core, len(env_ids)
+        env_ids = torch.as_tensor(host_ids, device=self.device)
+        dev, core, count = self.tracking, self.core, len(host_ids)
         if start is None:
             clip, start_bin, frame = self.sample_starts(count)
         else:
@@ -154,7 +158,7 @@ class DeviceResets:
         for zeroed in (dev.action, dev.prev_action, dev.metric_sums, dev.metric_steps):
             zeroed[env_ids] = 0
         dev.unstable[env_ids] = False
-        core.physics.write_states(env_ids, qpos, qvel, dev.ctrl[env_ids], fields)
+        core.physics.write_states(host_ids, qpos, qvel, dev.ctrl[env_ids], fields)
 
     def apply_pushes(self) -> None:
         """The due pushes of every environment (``TrackingCore._apply_pushes``): a root velocity kick, a new
@@ -164,8 +168,7 @@ class DeviceResets:
             return
         due = self.push_countdown == 0
         if bool(due.any()):  # one (B,) bool reduced to a flag crosses to the host
-            scale = torch.as_tensor(np.concatenate((cfg.push_lin_vel, cfg.push_ang_vel)), device=self.device)
-            kick = (2.0 * self._uniform(self.core.num_envs, 6) - 1.0) * scale
+            kick = (2.0 * self._uniform(self.core.num_envs, 6) - 1.0) * self.push_scale
             self.core.physics.add_root_velocity_rows(torch.where(due[:, None], kick, 0.0))
             self.push_countdown = torch.where(due, self._push_intervals(self.core.num_envs), self.push_countdown)
         self.push_countdown = torch.where(self.push_countdown > 0, self.push_countdown - 1, self.push_countdown)

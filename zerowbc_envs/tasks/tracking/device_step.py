@@ -124,7 +124,7 @@ class DeviceTracking:
         forces their start, as ``TrackingCore.reset_envs`` does."""
         if self.resets is None:
             raise ValueError("this DeviceTracking takes the host's resets (resets='host'): reset the core, then push")
-        self.resets.reset(torch.as_tensor(np.asarray(env_ids, dtype=np.int64), device=self.device), start)
+        self.resets.reset(env_ids, start)
 
     # ------------------------------------------------------------------ step
     def _evaluate(self) -> tuple[torch.Tensor, torch.Tensor]:

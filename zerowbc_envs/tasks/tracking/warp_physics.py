@@ -367,8 +367,8 @@ class WarpPhysics:
         self._synced[env] = False
         self._host_stale = True
 
-    def write_states(self, env_ids, qpos, qvel, ctrl, fields: dict | None = None) -> None:
-        """:meth:`set_state` of the worlds ``env_ids`` (a (R,) int64 tensor on the warp device) on the device, with
+    def write_states(self, env_ids: np.ndarray, qpos, qvel, ctrl, fields: dict | None = None) -> None:
+        """:meth:`set_state` of the worlds ``env_ids`` ((R,) host indices) on the device, with
         ``qpos`` (R, nq), ``qvel`` (R, nv), ``ctrl`` (R, nu) tensors there, and optionally new per-world model
         rows (``fields``: name -> (R, ...) tensor, names of PER_WORLD_FIELDS). Their other state is reset as
         ``mjw.reset_data`` resets it and their sensors are ``mjw.forward``'s; the other worlds are unchanged.
@@ -376,7 +376,8 @@ class WarpPhysics:
         describe them (a host model queued before is dropped, so that it cannot overwrite these rows)."""
         import torch
 
-        host_ids = env_ids.cpu().numpy()
+        host_ids = np.asarray(env_ids, dtype=np.int64)
+        env_ids = torch.as_tensor(host_ids, device=qpos.device)  # a copy to the device, no sync back
         with wp.ScopedDevice(self.device):
             self._flush()  # a state queued on the host is older than this one
             m, d = self.warp_model, self.warp_data
