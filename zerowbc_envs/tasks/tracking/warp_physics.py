@@ -69,6 +69,7 @@ import warp as wp
 
 from zerowbc_envs.robots.g1 import G1Indices
 from zerowbc_envs.tasks.tracking.physics import chunk_pool
+from zerowbc_envs.tasks.tracking.warp_kernels import copy_rows_where, pack_rows, reset_diverged
 
 logger = logging.getLogger(__name__)
 
@@ -98,59 +99,6 @@ NJMAX = 160
 _POOL_OVERFLOWS = int(mjw.OverflowType.ALL & ~(mjw.OverflowType.ITERATIONS | mjw.OverflowType.LS_ITERATIONS
                                                | mjw.OverflowType.BADQACC | mjw.OverflowType.NVMAX))
 _FLAG_COLUMNS = 2  # overflow flags, diverged
-
-
-@wp.kernel
-def _copy_rows_where(mask: wp.array(dtype=wp.bool), source: wp.array2d(dtype=float),
-                     target: wp.array2d(dtype=float)):
-    world, col = wp.tid()
-    if mask[world]:
-        target[world, col] = source[world, col]
-
-
-@wp.kernel
-def _reset_diverged(max_value: float, qpos0: wp.array2d(dtype=float), qpos: wp.array2d(dtype=float),
-                    qvel: wp.array2d(dtype=float), qacc_warmstart: wp.array2d(dtype=float),
-                    ctrl: wp.array2d(dtype=float), diverged: wp.array(dtype=int)):
-    """C MuJoCo's bad-qpos/qvel check between substeps: a world with a non-finite or huge entry is reset
-    to qpos0 at rest (state, warm start, control; as mj_resetData) before its next collision pass."""
-    world = wp.tid()
-    bad = wp.int32(0)  # a dynamic variable: the loops below set it
-    for i in range(qpos.shape[1]):
-        if not wp.isfinite(qpos[world, i]) or wp.abs(qpos[world, i]) > max_value:
-            bad = 1
-    for i in range(qvel.shape[1]):
-        if not wp.isfinite(qvel[world, i]) or wp.abs(qvel[world, i]) > max_value:
-            bad = 1
-    if bad == 1:
-        diverged[world] = 1
-        for i in range(qpos.shape[1]):
-            qpos[world, i] = qpos0[world % qpos0.shape[0], i]
-        for i in range(qvel.shape[1]):
-            qvel[world, i] = 0.0
-            qacc_warmstart[world, i] = 0.0
-        for i in range(ctrl.shape[1]):
-            ctrl[world, i] = 0.0
-
-
-@wp.kernel
-def _pack_rows(qpos: wp.array2d(dtype=float), qvel: wp.array2d(dtype=float), sensordata: wp.array2d(dtype=float),
-               overflow: wp.array(dtype=int), diverged: wp.array(dtype=int), rows: wp.array2d(dtype=float)):
-    """rows[w] = [qpos | qvel | sensordata | overflow flags | diverged]: the host's one copy per step."""
-    world, col = wp.tid()
-    nq = qpos.shape[1]
-    nv = qvel.shape[1]
-    ns = sensordata.shape[1]
-    if col < nq:
-        rows[world, col] = qpos[world, col]
-    elif col < nq + nv:
-        rows[world, col] = qvel[world, col - nq]
-    elif col < nq + nv + ns:
-        rows[world, col] = sensordata[world, col - nq - nv]
-    elif col == nq + nv + ns:
-        rows[world, col] = float(overflow[world])
-    else:
-        rows[world, col] = float(diverged[world])
 
 
 class _HostDatas(Sequence):
@@ -490,7 +438,7 @@ class WarpPhysics:
         if self._host_sensor_rows.any():
             self._sensor_mask.assign(self._host_sensor_rows)
             self._sensors_in.assign(self._pending_sensors)
-            wp.launch(_copy_rows_where, dim=self._sensors_in.shape, inputs=[self._sensor_mask, self._sensors_in,
+            wp.launch(copy_rows_where, dim=self._sensors_in.shape, inputs=[self._sensor_mask, self._sensors_in,
                                                                             d.sensordata])
             self._host_sensor_rows[:] = False
 
@@ -522,7 +470,7 @@ class WarpPhysics:
             self._qvel_in.assign(self._pending_qvel)
             self._ctrl_in.assign(self._ctrl)  # only the written worlds' rows are copied (reset_data zeroed theirs)
             for source, target in ((self._qpos_in, d.qpos), (self._qvel_in, d.qvel), (self._ctrl_in, d.ctrl)):
-                wp.launch(_copy_rows_where, dim=source.shape, inputs=[self._write_mask, source, target])
+                wp.launch(copy_rows_where, dim=source.shape, inputs=[self._write_mask, source, target])
             self._host_sensor_rows |= self._pending_reset
             self._pending_write[:] = False
             self._pending_reset[:] = False
@@ -543,7 +491,7 @@ class WarpPhysics:
             # The inactive worlds were stepped with the rest (warp steps all): put them back.
             self._keep_mask.assign(~active)
             for kept, live in self._kept:
-                wp.launch(_copy_rows_where, dim=live.shape, inputs=[self._keep_mask, kept, live])
+                wp.launch(copy_rows_where, dim=live.shape, inputs=[self._keep_mask, kept, live])
             self._needs_step1 = True
 
     def _advance_all(self) -> None:
@@ -561,13 +509,13 @@ class WarpPhysics:
 
     def _check_diverged(self) -> None:
         d = self.warp_data
-        wp.launch(_reset_diverged, dim=self.num_envs, inputs=[mujoco.mjMAXVAL, self.warp_model.qpos0, d.qpos, d.qvel,
+        wp.launch(reset_diverged, dim=self.num_envs, inputs=[mujoco.mjMAXVAL, self.warp_model.qpos0, d.qpos, d.qvel,
                                                               d.qacc_warmstart, d.ctrl, self._diverged])
 
     def _pack(self) -> None:
         self._rows_current = True
         d = self.warp_data
-        wp.launch(_pack_rows, dim=self._rows.shape,
+        wp.launch(pack_rows, dim=self._rows.shape,
                   inputs=[d.qpos, d.qvel, d.sensordata, d.overflow, self._diverged, self._rows])
 
     def _download(self) -> np.ndarray:
