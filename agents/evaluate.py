@@ -64,11 +64,13 @@ def to_records(results: dict[str, Any]) -> list[dict[str, Any]]:
     ``clip``, the run's policy, motions and seed, then the clip's values (metrics, success, steps,
     completed, end fields; with several episodes ``terminations`` and ``end_effectors`` as one ``;``-joined
     string each, per episode its termination cause and the wrist or ankle that ended it on
-    ``end_effector_height``, ``none`` where there is none)."""
+    ``end_effector_height``, ``none`` where there is none; ``per_episode`` stays in the JSON)."""
     rows = []
     for name, clip in results["per_clip"].items():
         row: dict[str, Any] = {"clip": name, **{key: results[key] for key in RECORD_CONTEXT}}
         for key, value in clip.items():
+            if key == "per_episode":  # the JSON's; a record is one clip
+                continue
             row[key] = ";".join(v or "none" for v in value) if isinstance(value, list) else value
         rows.append(row)
     return rows
@@ -151,7 +153,8 @@ def evaluate(policy: Policy, motions: Motions = "builtin", clips: list[str] | No
     With ``reset_noise_scale`` > 0 each clip's start state is perturbed (the training reset noise
     times the scale) and ``episodes`` seeds per clip are run; per-clip values are then means over
     the episodes, ``success`` is the share of episodes without a failure and ``terminations`` holds
-    each episode's ``termination_cause``. ``progress``: a bar of the episodes on stderr.
+    each episode's ``termination_cause`` and ``per_episode`` each episode's metrics, success and
+    completion. ``progress``: a bar of the episodes on stderr.
 
     ``horizon_s`` ends every episode after that many seconds (default: at the clip's end), so that
     policies that fall at different times are compared over the same stretch of each clip; ``completed``
@@ -193,7 +196,9 @@ def evaluate(policy: Policy, motions: Motions = "builtin", clips: list[str] | No
             per_clip[name] = {**{k: float(np.mean([r[k] for r in runs])) for k in (*METRIC_NAMES, "completed")},
                               "success": float(np.mean([r["success"] for r in runs])), "episodes": episodes,
                               "terminations": [r["termination_cause"] for r in runs],
-                              "end_effectors": [r["end_effector"] for r in runs]}
+                              "end_effectors": [r["end_effector"] for r in runs],
+                              "per_episode": [{k: r[k] for k in (*METRIC_NAMES, "success", "completed")}
+                                              for r in runs]}
     bar.close()
     if renderer is not None:
         renderer.close()

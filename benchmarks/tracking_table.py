@@ -27,6 +27,11 @@ until the pelvis fails or the clip ends.
 ``--endings`` adds a table of how the episodes ended, per motion set (and family) and policy: at the clip's
 end or the time limit, or on which failure; for ``end_effector_height``, on which wrist or ankle.
 
+``--targets`` adds issue 17's acceptance, checked per motion set and policy: the share of episodes that stay
+up in each group of task families (standing, arm and turning at least 90 %; walking, sitting and box at
+least 75 %) and MPIPE over the episodes that stay up (at most 0.10 m). Families in neither group (kicking,
+squats) are counted in a row of their own, with no target.
+
 Below the table, a settings line: the evaluation's episodes and reset noise, and for each policy its
 variant, iteration and whether it was trained with only-positive step rewards (the paper's were not).
 
@@ -51,6 +56,16 @@ from zerowbc_envs.tasks.tracking.config import TerminationConfig
 from zerowbc_envs.utils.atomic import atomic_write_text
 
 BASELINE = "reference feedforward"
+
+# Issue 17's acceptance: per group of task families, the share of episodes to stay up (perturbed starts)...
+STAY_UP_TARGETS: dict[str, tuple[frozenset[str], float]] = {
+    "standing, arm, turning": (frozenset({"idle", "stand", "arm_raise", "wave", "wave_left", "wave_right",
+                                          "turn_in_place"}), 0.90),
+    "walking, sitting, box": (frozenset({"navigate", "avoid_obstacle", "walk_slow", "sit", "carry_box"}), 0.75),
+}
+UNTARGETED = "other families (no target)"
+# ... and MPIPE (m) over the episodes that stay up.
+MPIPE_TARGET = 0.10
 
 
 def family(clip_name: str) -> str:
@@ -138,6 +153,48 @@ def endings(results: dict[str, dict[str, dict]]) -> str:
     return "\n".join(lines) + "\n"
 
 
+def clip_episodes(clip: dict) -> list[dict]:
+    """Each episode of one clip's result (metrics, success): ``per_episode``, or the clip itself for one episode."""
+    if "per_episode" in clip:
+        return clip["per_episode"]
+    if clip.get("episodes", 1) > 1:
+        raise ValueError("an evaluation of several episodes per clip without 'per_episode' (saved before the field)")
+    return [clip]
+
+
+def target_group(family_name: str) -> str:
+    return next((group for group, (families, _) in STAY_UP_TARGETS.items() if family_name in families), UNTARGETED)
+
+
+def targets(results: dict[str, dict[str, dict]]) -> str:
+    """Markdown: per motion set, target group and policy, the episodes that stay up against the group's target
+    and MPIPE over those episodes against :data:`MPIPE_TARGET`; ``met`` when both hold."""
+    lines = ["| Data | families | Method | stays up | needed | MPIPE, episodes up | needed | met |",
+             "|---|---|---|---:|---:|---:|---:|---|"]
+    for data, by_policy in results.items():
+        for label, result in by_policy.items():
+            groups: dict[str, list[dict]] = {}
+            for name, clip in result["per_clip"].items():
+                groups.setdefault(target_group(family(name)), []).extend(clip_episodes(clip))
+            for group in (*STAY_UP_TARGETS, UNTARGETED):
+                if group not in groups:
+                    continue
+                episodes = groups[group]
+                up = [e for e in episodes if e["success"]]
+                mpipe = float(np.mean([e["mpipe"] for e in up])) if up else float("nan")
+                share = len(up) / len(episodes)
+                if group == UNTARGETED:
+                    needed, mpipe_needed, met = "", "", ""
+                else:
+                    target = STAY_UP_TARGETS[group][1]
+                    ok = share >= target and bool(up) and mpipe <= MPIPE_TARGET
+                    needed, mpipe_needed, met = f"{target:.0%}", f"{MPIPE_TARGET:.2f}", "yes" if ok else "no"
+                mpipe_cell = f"{mpipe:.4f}" if up else "–"
+                lines.append(f"| {data} | {group} | {label} | {len(up)}/{len(episodes)} ({share:.0%}) | {needed} "
+                             f"| {mpipe_cell} | {mpipe_needed} | {met} |")
+    return "\n".join(lines) + "\n"
+
+
 def settings(results: dict[str, dict[str, dict]]) -> str:
     """One line: how the policies were evaluated and what each was trained with."""
     first = next(iter(next(iter(results.values())).values()))
@@ -171,6 +228,8 @@ def main(argv: list[str] | None = None) -> int:
                         "e.g. end_effector_height=100 shows how episodes end without that failure)")
     parser.add_argument("--endings", action="store_true", help="also how the episodes ended (failure, and which "
                         "wrist or ankle for end_effector_height)")
+    parser.add_argument("--targets", action="store_true", help="also issue 17's acceptance: stays up per group of "
+                        "families against its target, and MPIPE over the episodes that stay up")
     parser.add_argument("--horizon-s", type=float, help="end every episode after this many seconds (default: at the "
                         "clip's end), to compare policies that fall at different times over the same stretch")
     args = parser.parse_args(argv)
@@ -187,9 +246,10 @@ def main(argv: list[str] | None = None) -> int:
                                       desc=f"{data}: {label}", horizon_s=args.horizon_s, thresholds=thresholds)
                       for label, policy in policies.items()}
                for data in args.motions or ["builtin"]}
+    checked = targets(results) + "\n" if args.targets else ""  # over whole sets, before the family split
     if args.by_family:  # each whole set first, then its families
         results = {**results, **by_family(results)}
-    text = (table(results) + "\n" + (versus(results, args.versus) + "\n" if args.versus else "")
+    text = (table(results) + "\n" + (versus(results, args.versus) + "\n" if args.versus else "") + checked
             + (endings(results) + "\n" if args.endings else "") + settings(results))
     print(text)
     if args.out:

@@ -137,3 +137,42 @@ def test_a_failure_threshold_can_be_replaced_for_a_diagnosis(tmp_path, load_benc
         with pytest.raises(SystemExit) as exit_info:
             script.main(["--motions", "builtin", "--failure-threshold", bad])
         assert exit_info.value.code == 2
+
+
+def test_targets_count_the_episodes_up_per_group_and_their_mpipe(load_benchmark):
+    tt = load_benchmark("tracking_table")
+
+    def episode(success, mpipe):
+        return {**{m: 0.5 for m in tt.METRIC_NAMES}, "mpipe": mpipe, "success": success, "completed": 1.0}
+
+    per_clip = {
+        "idle_0": {"episodes": 2, "per_episode": [episode(True, 0.05), episode(False, 0.30)]},
+        "turn_in_place_0": {"episodes": 2, "per_episode": [episode(True, 0.08), episode(True, 0.12)]},
+        "sit_0": episode(True, 0.09),  # one episode per clip: the clip is the episode
+        "kick_ball_0": {"episodes": 2, "per_episode": [episode(False, 0.2), episode(False, 0.2)]},
+    }
+    rows = tt.targets({"held": {"ours": {"per_clip": per_clip}}}).splitlines()[2:]
+    assert len(rows) == 3
+    # By hand: 3 of 4 up (75 % < 90 %); MPIPE over the three up, (0.05 + 0.08 + 0.12) / 3.
+    assert rows[0] == "| held | standing, arm, turning | ours | 3/4 (75%) | 90% | 0.0833 | 0.10 | no |"
+    assert rows[1] == "| held | walking, sitting, box | ours | 1/1 (100%) | 75% | 0.0900 | 0.10 | yes |"
+    assert rows[2] == f"| held | {tt.UNTARGETED} | ours | 0/2 (0%) |  | – |  |  |"
+    with pytest.raises(ValueError, match="per_episode"):
+        tt.targets({"held": {"ours": {"per_clip": {"idle_0": {"episodes": 3, "success": 1.0}}}}})
+
+
+def test_evaluation_keeps_each_episode_and_the_targets_read_them(tmp_path, load_benchmark):
+    from agents.evaluate import evaluate
+    from agents.policies import FeedforwardPolicy
+
+    tt = load_benchmark("tracking_table")
+    clips = [c for c in builtin_clips() if c.name == "walk_slow"]
+    result = evaluate(FeedforwardPolicy(), motions=clips, episodes=3, reset_noise_scale=0.5)
+    clip = result["per_clip"]["walk_slow"]
+    assert len(clip["per_episode"]) == 3
+    for metric in (*tt.METRIC_NAMES, "completed"):
+        assert clip[metric] == pytest.approx(np.mean([e[metric] for e in clip["per_episode"]]))
+    assert clip["success"] == pytest.approx(np.mean([e["success"] for e in clip["per_episode"]]))
+    assert "per_episode" not in result.records[0]
+    row = tt.targets({"builtin": {"ff": result}}).splitlines()[2]
+    assert row.startswith("| builtin | walking, sitting, box | ff | 0/3 (0%) | 75% | – |") and row.endswith("| no |")
