@@ -18,7 +18,7 @@ worse over whole clips; over one short horizon that most episodes survive, the r
 95 % interval over the clips (not over training seeds).
 
 ``--by-family`` adds, after each motion set's rows, its task families (clip names without their ``_N``
-index: ``sit_0`` .. ``sit_3`` are ``sit``), one block of rows each, as issue 17's per-family targets ask.
+index and split: ``sit_0`` .. ``sit_3`` and ``sit_val_0`` are ``sit``), one block of rows each, as issue 17's per-family targets ask.
 
 ``--failure-threshold NAME=VALUE`` replaces a failure's threshold for the evaluation (a diagnosis, said in
 the settings line): with ``end_effector_height=100`` an episode that a wrist would have ended runs on
@@ -30,7 +30,7 @@ end or the time limit, or on which failure; for ``end_effector_height``, on whic
 ``--targets`` adds issue 17's acceptance, checked per motion set and policy: the share of episodes that stay
 up in each group of task families (standing, arm and turning at least 90 %; walking, sitting and box at
 least 75 %) and MPIPE over the episodes that stay up (at most 0.10 m). Families in neither group (kicking,
-squats) are counted in a row of their own, with no target.
+squats, stepping in place) are counted in a row of their own, with no target.
 
 Below the table, a settings line: the evaluation's episodes and reset noise, and for each policy its
 variant, iteration and whether it was trained with only-positive step rewards (the paper's were not).
@@ -69,8 +69,9 @@ MPIPE_TARGET = 0.10
 
 
 def family(clip_name: str) -> str:
-    """The task family of a clip: its name without a trailing ``_<index>``."""
-    return re.sub(r"_\d+$", "", clip_name)
+    """The task family of a clip: its name without a trailing ``_<index>``, nor the split that
+    ``generation.data.heldout.clip_name`` puts before it (``sit_val_2`` is ``sit``)."""
+    return re.sub(r"(_(train|val))?_\d+$", "", clip_name)
 
 
 def by_family(results: dict[str, dict[str, dict]]) -> dict[str, dict[str, dict]]:

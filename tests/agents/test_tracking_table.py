@@ -60,6 +60,7 @@ def test_by_family_splits_a_set_into_its_task_families(load_benchmark):
     rows = tt.table(split).splitlines()
     assert "| heldout: sit | ours | 0.1500 |" in rows[3] and rows[3].endswith("| 3/4 | 0.75 |")
     assert tt.family("turn_in_place_12") == "turn_in_place" and tt.family("squat") == "squat"
+    assert tt.family("sit_val_2") == "sit" and tt.family("wave_train_11") == "wave" and tt.family("wave_left") == "wave_left"
 
 
 def test_versus_gives_the_paired_per_clip_differences_with_their_interval(load_benchmark):
