@@ -188,7 +188,7 @@ def targets(results: dict[str, dict[str, dict]]) -> str:
                     needed, mpipe_needed, met = "", "", ""
                 else:
                     target = STAY_UP_TARGETS[group][1]
-                    ok = share >= target and bool(up) and mpipe <= MPIPE_TARGET
+                    ok = share >= target and mpipe <= MPIPE_TARGET  # no episode up: MPIPE is nan, not met
                     needed, mpipe_needed, met = f"{target:.0%}", f"{MPIPE_TARGET:.2f}", "yes" if ok else "no"
                 mpipe_cell = f"{mpipe:.4f}" if up else "–"
                 lines.append(f"| {data} | {group} | {label} | {len(up)}/{len(episodes)} ({share:.0%}) | {needed} "

@@ -158,7 +158,7 @@ class DeviceResets:
         for zeroed in (dev.action, dev.prev_action, dev.metric_sums, dev.metric_steps):
             zeroed[env_ids] = 0
         dev.unstable[env_ids] = False
-        core.physics.write_states(host_ids, qpos, qvel, dev.ctrl[env_ids], fields)
+        core.physics.write_states(host_ids, qpos, qvel, dev.ctrl[env_ids], fields, device_ids=env_ids)
 
     def apply_pushes(self) -> None:
         """The due pushes of every environment (``TrackingCore._apply_pushes``): a root velocity kick, a new

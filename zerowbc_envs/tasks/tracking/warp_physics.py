@@ -315,8 +315,10 @@ class WarpPhysics:
         self._synced[env] = False
         self._host_stale = True
 
-    def write_states(self, env_ids: np.ndarray, qpos, qvel, ctrl, fields: dict | None = None) -> None:
-        """:meth:`set_state` of the worlds ``env_ids`` ((R,) host indices) on the device, with
+    def write_states(self, env_ids: np.ndarray, qpos, qvel, ctrl, fields: dict | None = None,
+                     device_ids=None) -> None:
+        """:meth:`set_state` of the worlds ``env_ids`` ((R,) host indices; ``device_ids``: the same on the device,
+        when the caller holds them already) on the device, with
         ``qpos`` (R, nq), ``qvel`` (R, nv), ``ctrl`` (R, nu) tensors there, and optionally new per-world model
         rows (``fields``: name -> (R, ...) tensor, names of PER_WORLD_FIELDS). Their other state is reset as
         ``mjw.reset_data`` resets it and their sensors are ``mjw.forward``'s; the other worlds are unchanged.
@@ -325,7 +327,8 @@ class WarpPhysics:
         import torch
 
         host_ids = np.asarray(env_ids, dtype=np.int64)
-        env_ids = torch.as_tensor(host_ids, device=qpos.device)  # a copy to the device, no sync back
+        # A copy to the device (none when given), no sync back.
+        env_ids = torch.as_tensor(host_ids, device=qpos.device) if device_ids is None else device_ids
         with wp.ScopedDevice(self.device):
             self._flush()  # a state queued on the host is older than this one
             m, d = self.warp_model, self.warp_data
